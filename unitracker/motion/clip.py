@@ -1,0 +1,129 @@
+"""The motion clip: a G1 reference motion at a fixed frame rate, in unitracker's conventions.
+
+Conventions inside unitracker (files may differ; readers convert at the boundary):
+
+* joints: the 29 of :data:`unitracker.robot.JOINT_NAMES`, in that order, radians;
+* bodies: the 30 links of :data:`unitracker.robot.BODY_NAMES`, in that order, link-frame poses in world frame;
+* quaternions: **(x, y, z, w)**, as Newton and Warp store them, sign-continuous over time;
+* velocities: of the link **origin** (not the centre of mass) [m/s], angular velocity in world frame [rad/s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from unitracker import robot
+
+__all__ = ["MotionClip", "quat_conjugate", "quat_continuous", "quat_multiply", "finite_difference_velocities"]
+
+
+@dataclass(frozen=True, eq=False)
+class MotionClip:
+    """One reference motion of the G1."""
+
+    name: str
+    """Unique clip name (a dataset key)."""
+    fps: float
+    """Frame rate [Hz]."""
+    joint_pos: np.ndarray
+    """Joint positions [rad], shape [frame_count, 29], :data:`unitracker.robot.JOINT_NAMES` order."""
+    joint_vel: np.ndarray
+    """Joint velocities [rad/s], shape [frame_count, 29]."""
+    body_pos_w: np.ndarray
+    """Link-origin positions [m], shape [frame_count, 30, 3], world frame."""
+    body_quat_w: np.ndarray
+    """Link orientations, quaternions (x, y, z, w), shape [frame_count, 30, 4], world frame."""
+    body_lin_vel_w: np.ndarray
+    """Link-origin linear velocities [m/s], shape [frame_count, 30, 3], world frame."""
+    body_ang_vel_w: np.ndarray
+    """Link angular velocities [rad/s], shape [frame_count, 30, 3], world frame."""
+    source: str = "unknown"
+    """Where the clip comes from (a file path, a generator family and seed, a dataset name)."""
+    licence: str = "unknown"
+    """Licence tag of the motion data (e.g. ``CC0`` for procedural clips, ``research-only``)."""
+    joint_names: tuple[str, ...] = field(default=robot.JOINT_NAMES)
+    """Names of the joint axis (always :data:`unitracker.robot.JOINT_NAMES` once validated)."""
+    body_names: tuple[str, ...] = field(default=robot.BODY_NAMES)
+    """Names of the body axis (always :data:`unitracker.robot.BODY_NAMES` once validated)."""
+
+    @property
+    def frame_count(self) -> int:
+        """Number of frames."""
+        return int(self.joint_pos.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Duration [s] from the first to the last frame."""
+        return (self.frame_count - 1) / self.fps
+
+    @property
+    def root_pos_w(self) -> np.ndarray:
+        """Pelvis position [m], shape [frame_count, 3]."""
+        return self.body_pos_w[:, 0]
+
+    @property
+    def root_quat_w(self) -> np.ndarray:
+        """Pelvis orientation (x, y, z, w), shape [frame_count, 4]."""
+        return self.body_quat_w[:, 0]
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` of (x, y, z, w) quaternions, broadcast over leading axes."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ], axis=-1)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """Conjugate (the inverse of a unit quaternion), (x, y, z, w)."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0], dtype=q.dtype)
+
+
+def quat_continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so that consecutive quaternions have a non-negative dot product."""
+    q = np.array(q, copy=True)
+    for t in range(1, q.shape[0]):
+        flip = np.sum(q[t] * q[t - 1], axis=-1) < 0.0
+        q[t][flip] *= -1.0
+    return q
+
+
+def _quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector [rad] of unit (x, y, z, w) quaternions (shortest arc)."""
+    q = np.where(q[..., 3:4] < 0.0, -q, q)
+    v, w = q[..., :3], np.clip(q[..., 3], -1.0, 1.0)
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, w)
+    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
+    return v * scale[..., None]
+
+
+def finite_difference_velocities(
+    fps: float, joint_pos: np.ndarray, body_pos_w: np.ndarray, body_quat_w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint, link-origin linear and world angular velocities by central differences (one-sided at the ends).
+
+    Angular velocity: ``ω_t = log(q_{t+1} ⊗ q_{t-1}⁻¹) / (2 dt)`` in world frame (one-sided at the ends).
+
+    Returns:
+        ``(joint_vel [T, 29], body_lin_vel_w [T, B, 3], body_ang_vel_w [T, B, 3])``.
+    """
+    if joint_pos.shape[0] < 2:
+        raise ValueError("velocities need at least 2 frames")
+    dt = 1.0 / fps
+    joint_vel = np.gradient(joint_pos, dt, axis=0)
+    lin_vel = np.gradient(body_pos_w, dt, axis=0)
+    q = quat_continuous(body_quat_w)
+    nxt = np.concatenate([q[1:], q[-1:]], axis=0)
+    prv = np.concatenate([q[:1], q[:-1]], axis=0)
+    span = np.full(q.shape[0], 2.0 * dt)
+    span[0] = span[-1] = dt
+    ang_vel = _quat_log(quat_multiply(nxt, quat_conjugate(prv))) / span[:, None, None]
+    return joint_vel, lin_vel, ang_vel
