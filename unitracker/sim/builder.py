@@ -53,6 +53,12 @@ class SimConfig:
     strict: bool = False
     """Raise on capacity overflow after every control step (one host sync per step; tests and evaluation)."""
 
+    def solver_settings(self) -> str:
+        """The physics settings in one line (for logs and benchmark reports)."""
+        return (f"SolverMuJoCo (MuJoCo-Warp), dt {self.physics_dt * 1e3:g} ms x {self.decimation} substeps, "
+                f"njmax {self.njmax}, nconmax {self.nconmax}, iterations {self.iterations}, "
+                f"ls_iterations {self.ls_iterations}, gain scale {self.gain_scale:g}")
+
 
 @dataclass(frozen=True)
 class RobotLayout:

@@ -194,15 +194,6 @@ class Simulator:
 
         return SimViews.of(self)
 
-    @property
-    def default_joint_q(self) -> wp.array:
-        """The model's default joint coordinates, shape [world_count * 30]."""
-        return self.model.joint_q
-
     def describe(self) -> str:
-        """One line naming the solver settings."""
-        c = self.config
-        return (f"SolverMuJoCo (MuJoCo-Warp) on {self.device}: {c.world_count} worlds, dt {c.physics_dt * 1e3:g} ms x "
-                f"{c.decimation} substeps, njmax {c.njmax}, nconmax {c.nconmax}, iterations {c.iterations}, "
-                f"ls_iterations {c.ls_iterations}, gain scale {c.gain_scale:g}")
-
+        """One line naming the device, the world count and the solver settings."""
+        return f"{self.world_count} G1 worlds on {self.device}: {self.config.solver_settings()}"
