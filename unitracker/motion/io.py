@@ -1,0 +1,435 @@
+"""Motion file formats: read any supported file into a validated 50 Hz :class:`MotionClip`, write clips atomically.
+
+Formats (detected from the content, not the file name):
+
+* ``unitracker`` npz: the mjlab/BeyondMimic keys ``fps``, ``joint_pos [T, 29]``, ``joint_vel [T, 29]``,
+  ``body_pos_w [T, 30, 3]``, ``body_quat_w [T, 30, 4]`` (**w, x, y, z** in the file), ``body_lin_vel_w``,
+  ``body_ang_vel_w`` (link origin, world frame), plus ``joint_names``, ``body_names``, ``name``, ``source`` and
+  ``licence``. mjlab's ``MotionLoader`` reads these files unchanged.
+* ``mjlab`` npz: the same arrays without names. Such a file is accepted only after the FK replay of
+  :func:`unitracker.motion.validate.validate` reproduces its stored bodies.
+* ``holosoma`` npz: ``joint_pos [T, 36]`` is the full MuJoCo qpos (root xyz, root quat w, x, y, z, 29 joints),
+  with ``joint_names`` and 51 ``body_names`` of holosoma's own G1 model. Bodies are recomputed by FK on our model
+  and velocities from the poses, because the stored velocities are corrupted (COM linear velocity, local/world
+  mix-up of the angular one).
+* ``csv``: Unitree/LAFAN1-retarget style, one frame per row: root xyz [m], root quat **x, y, z, w**, 29 joints
+  [rad], no header (a non-numeric first row is skipped), 30 Hz unless told otherwise.
+
+This is the only place where file quaternion order (w, x, y, z) is converted to unitracker's (x, y, z, w). Every
+reader resamples to 50 Hz (lerp of positions and joints, slerp of the root rotation, bodies by FK).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import tempfile
+import zipfile
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+
+from unitracker import robot
+from unitracker.motion.clip import MotionClip, quat_continuous
+from unitracker.motion.validate import MotionFileError, ValidationConfig, default_kinematics, validate
+
+__all__ = [
+    "CLIP_FPS",
+    "FileFormat",
+    "detect_format",
+    "load_clip",
+    "read_clip",
+    "resample_clip",
+    "resample_coordinates",
+    "save_clip",
+    "write_atomic",
+    "wxyz_to_xyzw",
+    "xyzw_to_wxyz",
+]
+
+CLIP_FPS = 50.0
+"""The frame rate of every clip inside unitracker [Hz]: one frame per control step."""
+
+CSV_DEFAULT_FPS = 30.0
+"""Frame rate [Hz] assumed for CSV files (LAFAN1 retargets are 30 Hz)."""
+
+_HOLOSOMA_FK_TOLERANCE = 0.03
+"""Distance [m] within which holosoma's stored bodies must match our FK. Its G1 model's link offsets differ from
+ours by up to 1 cm (torso), so the exact 1 cm check would reject good files; 3 cm still catches a wrong layout."""
+
+_ARRAY_KEYS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
+
+
+class FileFormat(Enum):
+    """Supported motion file formats."""
+
+    UNITRACKER = "unitracker"
+    MJLAB = "mjlab"
+    HOLOSOMA = "holosoma"
+    CSV = "csv"
+
+
+def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    """Quaternions (w, x, y, z) -> (x, y, z, w), last axis."""
+    return np.asarray(q)[..., [1, 2, 3, 0]]
+
+
+def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w) -> (w, x, y, z), last axis."""
+    return np.asarray(q)[..., [3, 0, 1, 2]]
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Shortest-arc slerp of (x, y, z, w) quaternions, shape [N, 4], ``alpha`` shape [N]."""
+    dot = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(dot[:, None] < 0.0, -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-8
+    safe = np.where(near, 1.0, sin_theta)
+    w0 = np.where(near, 1.0 - alpha, np.sin((1.0 - alpha) * theta) / safe)
+    w1 = np.where(near, alpha, np.sin(alpha * theta) / safe)
+    q = w0[:, None] * q0 + w1[:, None] * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def resample_coordinates(
+    fps_in: float, root_pos: np.ndarray, root_quat_xyzw: np.ndarray, joint_pos: np.ndarray,
+    fps_out: float = CLIP_FPS,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Resample generalised coordinates to another frame rate.
+
+    Output frames are at ``k / fps_out`` for every ``k`` with ``k / fps_out`` within the input's duration, so the
+    last input frame is kept whenever the duration is a multiple of the output period (91 frames at 30 Hz ->
+    151 at 50 Hz; 70 -> 116). Positions and joints are lerped, the root rotation slerped.
+
+    Args:
+        fps_in: Input rate [Hz].
+        root_pos: Pelvis positions [m], shape [T, 3], world frame.
+        root_quat_xyzw: Pelvis orientations (x, y, z, w), shape [T, 4], world frame.
+        joint_pos: Joint positions [rad], shape [T, J].
+        fps_out: Output rate [Hz].
+
+    Returns:
+        ``(root_pos [T', 3], root_quat_xyzw [T', 4], joint_pos [T', J])``.
+    """
+    frame_count = root_pos.shape[0]
+    duration = (frame_count - 1) / fps_in
+    out_count = int(np.floor(duration * fps_out + 1e-6)) + 1
+    position = np.arange(out_count) / fps_out * fps_in  # fractional input frame of each output frame
+    i0 = np.clip(np.floor(position + 1e-9).astype(int), 0, frame_count - 1)
+    i1 = np.minimum(i0 + 1, frame_count - 1)
+    alpha = np.clip(position - i0, 0.0, 1.0)
+    lerp = lambda a: a[i0] + alpha.reshape(-1, *([1] * (a.ndim - 1))) * (a[i1] - a[i0])  # noqa: E731
+    quat = quat_continuous(np.asarray(root_quat_xyzw, dtype=np.float64))
+    return lerp(np.asarray(root_pos, np.float64)), _slerp(quat[i0], quat[i1], alpha), lerp(
+        np.asarray(joint_pos, np.float64))
+
+
+def resample_clip(clip: MotionClip, fps: float = CLIP_FPS, *, kinematics=None) -> MotionClip:
+    """The clip at another frame rate: root and joints resampled, bodies by FK, velocities from the poses."""
+    from unitracker.motion.fk import clip_from_joints
+
+    if abs(clip.fps - fps) < 1e-9:
+        return clip
+    root_pos, root_quat, joint_pos = resample_coordinates(clip.fps, clip.root_pos_w, clip.root_quat_w,
+                                                          clip.joint_pos, fps)
+    return clip_from_joints(clip.name, fps, root_pos, root_quat, joint_pos, source=clip.source,
+                            licence=clip.licence, kinematics=kinematics or default_kinematics())
+
+
+def _text(value, default: str) -> str:
+    if value is None:
+        return default
+    return str(np.asarray(value).reshape(-1)[0]) if np.asarray(value).size else default
+
+
+def _names(value) -> tuple[str, ...]:
+    return tuple(str(n) for n in np.asarray(value).reshape(-1))
+
+
+def _read_npz(data: bytes, origin: str) -> dict[str, np.ndarray]:
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise MotionFileError(f"{origin}: unreadable npz (truncated or corrupt?): {e}") from e
+
+
+def _npz_format(arrays: dict[str, np.ndarray], origin: str) -> FileFormat:
+    missing = [k for k in ("fps", "joint_pos") if k not in arrays]
+    if missing:
+        raise MotionFileError(f"{origin}: not a motion npz, missing keys {missing} (has {sorted(arrays)})")
+    width = np.shape(arrays["joint_pos"])[-1] if np.ndim(arrays["joint_pos"]) == 2 else None
+    if "joint_names" in arrays and width == len(np.asarray(arrays["joint_names"]).reshape(-1)) + 7:
+        return FileFormat.HOLOSOMA
+    if "joint_names" in arrays or "body_names" in arrays:
+        return FileFormat.UNITRACKER
+    return FileFormat.MJLAB
+
+
+def detect_format(path: str | Path) -> FileFormat:
+    """The format of a motion file, from its content."""
+    path = Path(path)
+    data = _read_bytes(path)
+    if data[:4] == b"PK\x03\x04":
+        return _npz_format(_read_npz(data, str(path)), str(path))
+    return FileFormat.CSV
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise MotionFileError(f"{path}: cannot read: {e}") from e
+
+
+def _fps(arrays: dict[str, np.ndarray], origin: str) -> float:
+    fps = np.asarray(arrays["fps"], dtype=np.float64).reshape(-1)
+    if fps.size == 0 or not np.all(fps == fps[0]):
+        raise MotionFileError(f"{origin}: fps holds {fps.tolist()}, expected one frame rate")
+    return float(fps[0])
+
+
+def _clip_from_arrays(arrays, fmt: FileFormat, origin: str, name: str, **tags) -> MotionClip:
+    missing = [k for k in _ARRAY_KEYS if k not in arrays]
+    if missing:
+        raise MotionFileError(f"{origin}: {fmt.value} npz without keys {missing}")
+    values = {k: np.asarray(arrays[k], dtype=np.float64) for k in _ARRAY_KEYS}
+    values["body_quat_w"] = wxyz_to_xyzw(values["body_quat_w"])
+    names = {}
+    if fmt is FileFormat.UNITRACKER:
+        names = {"joint_names": _names(arrays["joint_names"]) if "joint_names" in arrays else robot.JOINT_NAMES,
+                 "body_names": _names(arrays["body_names"]) if "body_names" in arrays else robot.BODY_NAMES}
+    else:
+        # No names: the axes are taken as unitracker's, and only the FK replay can confirm the body order.
+        if np.ndim(values["joint_pos"]) == 2:
+            names["joint_names"] = tuple(robot.JOINT_NAMES[:values["joint_pos"].shape[1]]) + tuple(
+                f"joint_{i}" for i in range(len(robot.JOINT_NAMES), values["joint_pos"].shape[1]))
+        if np.ndim(values["body_pos_w"]) == 3:
+            names["body_names"] = tuple(robot.BODY_NAMES[:values["body_pos_w"].shape[1]]) + tuple(
+                f"body_{i}" for i in range(len(robot.BODY_NAMES), values["body_pos_w"].shape[1]))
+    return MotionClip(name=name, fps=_fps(arrays, origin), **values, **names, **tags)
+
+
+def _check_length(frame_count: int, config: ValidationConfig, origin: str) -> None:
+    """The minimum length applies to the file's own frames, before resampling (and FK needs two frames)."""
+    if frame_count < max(2, config.min_frame_count):
+        raise MotionFileError(f"{origin}: {frame_count} frames, shorter than the minimum of "
+                              f"{max(2, config.min_frame_count)}")
+
+
+def _holosoma_clip(arrays, origin: str, name: str, kinematics, config: ValidationConfig, **tags) -> MotionClip:
+    from unitracker.motion.fk import clip_from_joints
+
+    qpos = np.asarray(arrays["joint_pos"], dtype=np.float64)
+    joint_names = _names(arrays["joint_names"])
+    if qpos.ndim != 2 or qpos.shape[1] != 7 + len(joint_names):
+        raise MotionFileError(f"{origin}: holosoma joint_pos has shape {qpos.shape}, expected [T, 7 + joints]")
+    if not np.isfinite(qpos).all():
+        raise MotionFileError(f"{origin}: joint_pos holds NaN or inf, first at frame "
+                              f"{int(np.argmax(~np.isfinite(qpos).all(axis=1)))}")
+    _check_length(qpos.shape[0], config, origin)
+    fps = _fps(arrays, origin)
+    root_quat = wxyz_to_xyzw(qpos[:, 3:7])
+    norm = np.linalg.norm(root_quat, axis=-1)
+    if np.any(np.abs(norm - 1.0) > config.quat_norm_tolerance):
+        frame = int(np.argmax(np.abs(norm - 1.0) > config.quat_norm_tolerance))
+        raise MotionFileError(f"{origin}: root quaternion has norm {norm[frame]:.6f} at frame {frame}")
+    if joint_names != robot.JOINT_NAMES:
+        unknown = [n for n in joint_names if n not in robot.JOINT_NAMES]
+        if unknown or len(joint_names) != len(robot.JOINT_NAMES):
+            raise MotionFileError(f"{origin}: joint names {unknown or joint_names} do not match the 29 G1 joints")
+    joint_pos = qpos[:, 7:][:, [joint_names.index(n) for n in robot.JOINT_NAMES]]
+    clip = clip_from_joints(name, fps, qpos[:, :3], root_quat / norm[:, None], joint_pos, kinematics=kinematics,
+                            **tags)
+    body_names = _names(arrays.get("body_names", []))
+    missing = [n for n in robot.BODY_NAMES if n not in body_names]
+    if missing:
+        raise MotionFileError(f"{origin}: holosoma body_names lack the G1 bodies {missing[:5]}")
+    if "body_pos_w" in arrays:
+        stored = np.asarray(arrays["body_pos_w"], dtype=np.float64)
+        if stored.shape != (qpos.shape[0], len(body_names), 3):
+            raise MotionFileError(f"{origin}: holosoma body_pos_w has shape {stored.shape}, expected "
+                                  f"{(qpos.shape[0], len(body_names), 3)}")
+        stored = stored[:, [body_names.index(n) for n in robot.BODY_NAMES]]
+        error = np.linalg.norm(stored - clip.body_pos_w, axis=-1)
+        if error.max() > _HOLOSOMA_FK_TOLERANCE:
+            frame, body = np.unravel_index(int(np.argmax(error)), error.shape)
+            raise MotionFileError(
+                f"{origin}: stored position of body {robot.BODY_NAMES[body]!r} is {error[frame, body] * 100:.1f} cm "
+                f"from FK of the stored qpos at frame {frame} (tolerance {_HOLOSOMA_FK_TOLERANCE * 100:g} cm)")
+    return clip
+
+
+def _csv_clip(data: bytes, origin: str, name: str, fps: float, kinematics, config: ValidationConfig,
+              **tags) -> MotionClip:
+    from unitracker.motion.fk import clip_from_joints
+
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise MotionFileError(f"{origin}: neither an npz nor a text CSV: {e}") from e
+    width = 7 + len(robot.JOINT_NAMES)
+    rows = []
+    for line_no, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        cells = line.split(",")
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if not rows and line_no == 1:
+                continue  # a header row
+            raise MotionFileError(f"{origin}: line {line_no} is not numeric") from None
+        if len(values) != width:
+            raise MotionFileError(f"{origin}: line {line_no} has {len(values)} columns, expected {width} (root xyz, "
+                                  f"root quat xyzw, {len(robot.JOINT_NAMES)} joints); truncated file?")
+        rows.append(values)
+    if not rows:
+        raise MotionFileError(f"{origin}: no frames")
+    table = np.asarray(rows, dtype=np.float64)
+    if not np.isfinite(table).all():
+        frame = int(np.argmax(~np.isfinite(table).all(axis=1)))
+        raise MotionFileError(f"{origin}: NaN or inf at frame {frame}")
+    quat = table[:, 3:7]
+    norm = np.linalg.norm(quat, axis=-1)
+    if np.any(np.abs(norm - 1.0) > config.quat_norm_tolerance):
+        frame = int(np.argmax(np.abs(norm - 1.0) > config.quat_norm_tolerance))
+        raise MotionFileError(f"{origin}: root quaternion has norm {norm[frame]:.6f} at frame {frame}")
+    _check_length(table.shape[0], config, origin)
+    root_pos, root_quat, joint_pos = resample_coordinates(fps, table[:, :3], quat / norm[:, None], table[:, 7:])
+    return clip_from_joints(name, CLIP_FPS, root_pos, root_quat, joint_pos, kinematics=kinematics, **tags)
+
+
+def read_clip(
+    data: bytes,
+    *,
+    origin: str,
+    name: str | None = None,
+    source: str | None = None,
+    licence: str | None = None,
+    csv_fps: float = CSV_DEFAULT_FPS,
+    kinematics=None,
+    config: ValidationConfig = ValidationConfig(),
+) -> MotionClip:
+    """Read a motion file's bytes into a validated clip at 50 Hz.
+
+    Args:
+        data: The file's content.
+        origin: Where the bytes come from (a path, a wheel member), named in error messages.
+        name: Clip name (default: the one a unitracker npz stores, else the stem of ``origin``).
+        source: Source tag (default: the file's own, else ``origin``).
+        licence: Licence tag (default: the file's own, else ``unknown``).
+        csv_fps: Frame rate [Hz] of a CSV file.
+        kinematics: A :class:`unitracker.motion.fk.G1Kinematics` (default: a shared one).
+        config: Validation bounds; its ``fps`` applies after resampling.
+
+    Raises:
+        MotionFileError: naming ``origin`` and the problem.
+    """
+    kinematics = kinematics or default_kinematics()
+    fallback_name = name or Path(origin).stem
+    if data[:4] != b"PK\x03\x04":
+        clip = _csv_clip(data, origin, fallback_name, csv_fps, kinematics, config, source=source or origin,
+                         licence=licence or "unknown")
+        # Bodies come from our FK by construction; the replay would only repeat it.
+        return validate(clip, path=origin, kinematics=kinematics, config=dataclasses.replace(config, check_fk=False))
+    arrays = _read_npz(data, origin)
+    fmt = _npz_format(arrays, origin)
+    tags = {"source": source or _text(arrays.get("source"), origin),
+            "licence": licence or _text(arrays.get("licence"), "unknown")}
+    if name is None:
+        name = _text(arrays.get("name"), fallback_name) if fmt is FileFormat.UNITRACKER else fallback_name
+    if fmt is FileFormat.HOLOSOMA:
+        clip = _holosoma_clip(arrays, origin, name, kinematics, config, **tags)
+        # Bodies come from our FK by construction; the replay would only repeat it.
+        clip = validate(clip, path=origin, kinematics=kinematics,
+                        config=dataclasses.replace(config, fps=None, check_fk=False))
+    else:
+        # A file without names is accepted only if the FK replay confirms its layout.
+        check_fk = config.check_fk or fmt is FileFormat.MJLAB or "body_names" not in arrays
+        clip = validate(_clip_from_arrays(arrays, fmt, origin, name, **tags), path=origin, kinematics=kinematics,
+                        config=dataclasses.replace(config, fps=None, check_fk=check_fk))
+    if abs(clip.fps - CLIP_FPS) > 1e-9:
+        clip = resample_clip(clip, CLIP_FPS, kinematics=kinematics)
+    return validate(clip, path=origin, kinematics=kinematics, config=dataclasses.replace(config, check_fk=False))
+
+
+def load_clip(
+    path: str | Path,
+    *,
+    name: str | None = None,
+    source: str | None = None,
+    licence: str | None = None,
+    csv_fps: float = CSV_DEFAULT_FPS,
+    kinematics=None,
+    config: ValidationConfig = ValidationConfig(),
+) -> MotionClip:
+    """Read a motion file of any supported format (see the module docstring) into a validated 50 Hz clip.
+
+    The clip's name is ``name``, else the one stored in a unitracker npz, else the file stem.
+
+    Raises:
+        MotionFileError: naming the file and the problem (unreadable or truncated file, wrong layout, bad values).
+    """
+    path = Path(path)
+    return read_clip(_read_bytes(path), origin=str(path), name=name, source=source, licence=licence,
+                     csv_fps=csv_fps, kinematics=kinematics, config=config)
+
+
+def write_atomic(path: str | Path, write) -> None:
+    """Write through ``write(binary_file)`` into a temporary file beside ``path``, then rename it over ``path``.
+
+    A crash or an exception leaves the previous content of ``path`` (if any) untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_clip(clip: MotionClip, path: str | Path, *, file_format: FileFormat = FileFormat.UNITRACKER) -> Path:
+    """Write a clip atomically (temporary file + rename: an existing file is replaced whole or not at all).
+
+    The clip is validated first (without the FK replay), so a bad clip never reaches the disk.
+
+    Args:
+        clip: The clip, in unitracker's conventions.
+        path: Destination; written exactly there (no extension is added).
+        file_format: ``UNITRACKER`` (float64, with names and tags), ``MJLAB`` (float32, no names, as mjlab's
+            ``csv_to_npz`` writes) or ``CSV`` (root xyz, root quat xyzw, joints; at the clip's rate).
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    clip = validate(clip, path=path, config=ValidationConfig(fps=None, check_fk=False, min_frame_count=1))
+    if file_format is FileFormat.CSV:
+        table = np.concatenate([clip.root_pos_w, clip.root_quat_w, clip.joint_pos], axis=1)
+        buffer = io.StringIO()
+        np.savetxt(buffer, table, delimiter=",", fmt="%.9g")
+        write_atomic(path, lambda f: f.write(buffer.getvalue().encode()))
+        return path
+    if file_format not in (FileFormat.UNITRACKER, FileFormat.MJLAB):
+        raise ValueError(f"cannot write {file_format.value} files")
+    dtype = np.float64 if file_format is FileFormat.UNITRACKER else np.float32
+    arrays = {k: np.asarray(getattr(clip, k), dtype=dtype) for k in _ARRAY_KEYS}
+    arrays["body_quat_w"] = xyzw_to_wxyz(arrays["body_quat_w"])
+    arrays["fps"] = np.array([clip.fps], dtype=np.float64)
+    if file_format is FileFormat.UNITRACKER:
+        arrays.update(joint_names=np.array(clip.joint_names), body_names=np.array(clip.body_names),
+                      name=np.array(clip.name), source=np.array(clip.source), licence=np.array(clip.licence))
+    write_atomic(path, lambda f: np.savez(f, **arrays))
+    return path

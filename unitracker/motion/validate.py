@@ -1,0 +1,248 @@
+"""Validation of motion clips: every way a motion file can be wrong gets its own clear error.
+
+A clip that passes :func:`validate` is in unitracker's conventions (see :mod:`unitracker.motion.clip`): the 29
+joints and 30 bodies of :mod:`unitracker.robot` in their order, finite values, unit and sign-continuous (x, y, z, w)
+quaternions, joints within their limits, and stored body poses that the G1's forward kinematics reproduces. The
+FK replay is what catches a file whose body axis is in another order (Isaac Lab's breadth-first PhysX order uses
+the same npz keys as mjlab's depth-first one) instead of silently mapping targets to the wrong links.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from unitracker import robot
+from unitracker.motion.clip import MotionClip, quat_conjugate, quat_continuous, quat_multiply
+
+__all__ = ["MotionFileError", "ValidationConfig", "breadth_first_body_order", "default_kinematics", "validate"]
+
+
+class MotionFileError(ValueError):
+    """A motion file (or in-memory clip) that cannot be used; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """Bounds of :func:`validate`."""
+
+    fps: float | None = 50.0
+    """Required frame rate [Hz]; ``None`` accepts any positive rate (readers resample to 50 Hz afterwards)."""
+    fps_tolerance: float = 1e-6
+    """Largest accepted difference [Hz] between the clip's rate and :attr:`fps`."""
+    min_frame_count: int = 10
+    """Shortest accepted clip [frames] (the paper drops clips shorter than 10 frames)."""
+    quat_norm_tolerance: float = 1e-3
+    """Largest accepted ``| |q| - 1 |`` of a stored quaternion."""
+    quat_jump_max_speed: float = 50.0
+    """Largest accepted rotation speed [rad/s] of any body between consecutive frames, after sign fixing.
+
+    The bound per frame is ``quat_jump_max_speed / fps`` (1 rad at 50 Hz); the fastest real G1 clip we know
+    (LAFAN1 fall-and-get-up) peaks at 0.46 rad per frame."""
+    joint_limit_margin: float = 0.05
+    """Largest accepted excursion [rad] of a joint beyond its MJCF range."""
+    check_fk: bool = True
+    """Replay the stored root and joints through the G1's FK and compare with the stored body positions."""
+    fk_position_tolerance: float = 0.01
+    """Largest accepted distance [m] between a stored body position and its FK position."""
+
+
+@lru_cache(maxsize=1)
+def default_kinematics():
+    """A shared :class:`unitracker.motion.fk.G1Kinematics` (loading the MJCF takes about 0.15 s)."""
+    from unitracker.motion.fk import G1Kinematics
+
+    return G1Kinematics()
+
+
+def breadth_first_body_order(kinematics) -> tuple[str, ...]:
+    """The 30 G1 bodies in breadth-first order of the kinematic tree (the order PhysX / Isaac Lab reports)."""
+    model = kinematics.model
+    parent = np.asarray(model.body_parentid)
+    order, frontier = [], [b for b in range(1, model.nbody) if parent[b] == 0]
+    while frontier:
+        order.extend(frontier)
+        frontier = [c for b in frontier for c in range(1, model.nbody) if parent[c] == b and c != b]
+    return tuple(robot.BODY_NAMES[b - 1] for b in order)
+
+
+def _where(path: str | Path | None, clip: MotionClip) -> str:
+    if path is not None:
+        return str(path)
+    return f"clip {clip.name!r}" + (f" ({clip.source})" if clip.source not in ("", "unknown") else "")
+
+
+def _remap(names: tuple[str, ...], canonical: tuple[str, ...], what: str, fail) -> list[int] | None:
+    """Indices that put ``names`` in ``canonical`` order; ``None`` when they already are."""
+    names = tuple(str(n) for n in names)
+    if names == canonical:
+        return None
+    if len(names) != len(canonical):
+        fail(f"{len(names)} {what}s, expected the {len(canonical)} of unitracker.robot")
+    unknown = [n for n in names if n not in canonical]
+    if unknown:
+        fail(f"unknown {what} names {unknown[:5]}{' ...' if len(unknown) > 5 else ''}")
+    if len(set(names)) != len(names):
+        fail(f"duplicate {what} names")
+    return [names.index(n) for n in canonical]
+
+
+def _check_shapes(clip: MotionClip, fail) -> None:
+    joint_pos = np.asarray(clip.joint_pos)
+    if joint_pos.ndim != 2:
+        fail(f"joint_pos has shape {joint_pos.shape}, expected [frame_count, joint_count]")
+    frame_count, joint_count = joint_pos.shape
+    if joint_count != len(clip.joint_names):
+        fail(f"joint_pos has {joint_count} columns but {len(clip.joint_names)} joint names")
+    body_count = len(clip.body_names)
+    expected = {
+        "joint_vel": (frame_count, joint_count),
+        "body_pos_w": (frame_count, body_count, 3),
+        "body_quat_w": (frame_count, body_count, 4),
+        "body_lin_vel_w": (frame_count, body_count, 3),
+        "body_ang_vel_w": (frame_count, body_count, 3),
+    }
+    for key, shape in expected.items():
+        actual = np.shape(getattr(clip, key))
+        if actual != shape:
+            fail(f"{key} has shape {actual}, expected {shape} ({frame_count} frames, {joint_count} joints, "
+                 f"{body_count} bodies)")
+
+
+def _check_finite(clip: MotionClip, fail) -> None:
+    for key in ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w"):
+        values = np.asarray(getattr(clip, key))
+        bad = ~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1)
+        if bad.any():
+            fail(f"{key} holds NaN or inf, first at frame {int(np.argmax(bad))}")
+
+
+def _check_quaternions(quat: np.ndarray, fps: float, config: ValidationConfig, fail) -> np.ndarray:
+    """Unit norm and continuity; returns the quaternions renormalised and made sign-continuous."""
+    norm = np.linalg.norm(quat, axis=-1)
+    off = np.abs(norm - 1.0) > config.quat_norm_tolerance
+    if off.any():
+        frame, body = np.argwhere(off)[0]
+        fail(f"body_quat_w of {robot.BODY_NAMES[body]!r} has norm {norm[frame, body]:.6f} at frame {frame} "
+             f"(not a unit quaternion; tolerance {config.quat_norm_tolerance})")
+    # Only renormalise what is visibly off, so validating a validated clip changes no bit.
+    quat = np.where((np.abs(norm - 1.0) > 1e-9)[..., None], quat / norm[..., None], quat)
+    quat = quat_continuous(quat)
+    if quat.shape[0] > 1:
+        step = quat_multiply(quat[1:], quat_conjugate(quat[:-1]))
+        angle = 2.0 * np.arccos(np.clip(np.abs(step[..., 3]), 0.0, 1.0))
+        bound = config.quat_jump_max_speed / fps
+        if (angle > bound).any():
+            frame, body = np.argwhere(angle > bound)[0]
+            fail(f"body_quat_w of {robot.BODY_NAMES[body]!r} jumps by {angle[frame, body]:.3f} rad between frames "
+                 f"{frame} and {frame + 1} (discontinuous; bound {bound:.3f} rad per frame)")
+    return quat
+
+
+def _check_joint_limits(joint_pos: np.ndarray, limits: np.ndarray, margin: float, fail) -> None:
+    excess = np.maximum(limits[:, 0] - joint_pos, joint_pos - limits[:, 1])
+    bad = excess > margin
+    if bad.any():
+        frame, joint = np.argwhere(bad)[0]
+        fail(f"joint {robot.JOINT_NAMES[joint]!r} is {joint_pos[frame, joint]:.4f} rad at frame {frame}, outside its "
+             f"range [{limits[joint, 0]:.4f}, {limits[joint, 1]:.4f}] by more than {margin} rad")
+
+
+def _fk_error(kinematics, clip: MotionClip, frames: np.ndarray, joint_order=None, body_order=None) -> np.ndarray:
+    """Distance [m] of stored body positions from FK, shape [len(frames), 30], optionally after reordering."""
+    joint_pos = clip.joint_pos[frames]
+    body_pos = clip.body_pos_w[frames]
+    if joint_order is not None:
+        joint_pos = joint_pos[:, joint_order]
+    if body_order is not None:
+        body_pos = body_pos[:, body_order]
+    fk_pos, _ = kinematics.body_poses(body_pos[:, 0], clip.body_quat_w[frames, 0], joint_pos)
+    return np.linalg.norm(fk_pos - body_pos, axis=-1)
+
+
+def _fk_diagnosis(kinematics, clip: MotionClip, tolerance: float) -> str:
+    """Why FK may disagree: test the breadth-first layouts of Isaac Lab on a few frames."""
+    frames = np.unique(np.linspace(0, clip.frame_count - 1, 5).astype(int))
+    bfs = breadth_first_body_order(kinematics)
+    # Stored index i holds body bfs[i]: depth-first index j of body bfs[i]'s data is bfs.index(name_j).
+    body_order = [bfs.index(n) for n in robot.BODY_NAMES]
+    joint_bfs = [robot.JOINT_NAMES[robot.BODY_NAMES.index(n) - 1] for n in bfs[1:]]
+    joint_order = [joint_bfs.index(n) for n in robot.JOINT_NAMES]
+    for joints, label in ((None, "joints in depth-first order"), (joint_order, "joints in breadth-first order")):
+        if _fk_error(kinematics, clip, frames, joints, body_order).max() <= tolerance:
+            return (f"; the stored bodies match FK in breadth-first order (Isaac Lab / PhysX layout, {label}): "
+                    "convert the file to the MJCF depth-first order of unitracker.robot.BODY_NAMES")
+    return ("; the body axis is not in the MJCF depth-first order of unitracker.robot.BODY_NAMES, the joint axis is "
+            "not in JOINT_NAMES order, or the file was made for another G1 model")
+
+
+def validate(
+    clip: MotionClip,
+    *,
+    path: str | Path | None = None,
+    kinematics=None,
+    config: ValidationConfig = ValidationConfig(),
+) -> MotionClip:
+    """Check a clip against unitracker's conventions and return it in canonical form.
+
+    Canonical form: joints and bodies reordered by name into :data:`unitracker.robot.JOINT_NAMES` /
+    :data:`unitracker.robot.BODY_NAMES` order (when the clip's names are a permutation of those), float64 arrays,
+    quaternions (x, y, z, w) renormalised and sign-continuous over time. A clip already in canonical form comes back
+    with identical values.
+
+    Args:
+        clip: The clip to check; its ``joint_names`` and ``body_names`` describe its axes.
+        path: The file the clip came from, named in error messages (default: the clip's name and source).
+        kinematics: A :class:`unitracker.motion.fk.G1Kinematics` for joint limits and the FK replay
+            (default: :func:`default_kinematics`).
+        config: The bounds.
+
+    Raises:
+        MotionFileError: naming the file and the first problem found: fps, shapes, names, length, NaN/inf, quaternion
+            norm or continuity, joint limits, or body positions off FK.
+    """
+    where = _where(path, clip)
+
+    def fail(problem: str):
+        raise MotionFileError(f"{where}: {problem}")
+
+    fps = float(clip.fps) if np.ndim(clip.fps) == 0 else float("nan")
+    if not np.isfinite(fps) or fps <= 0.0:
+        fail(f"fps is {clip.fps!r}, expected a positive frame rate")
+    if config.fps is not None and abs(fps - config.fps) > config.fps_tolerance:
+        fail(f"fps is {fps:g}, expected {config.fps:g} (resample the clip first)")
+    _check_shapes(clip, fail)
+    joint_order = _remap(clip.joint_names, robot.JOINT_NAMES, "joint", fail)
+    body_order = _remap(clip.body_names, robot.BODY_NAMES, "body", fail)
+    if clip.frame_count < config.min_frame_count:
+        fail(f"{clip.frame_count} frames, shorter than the minimum of {config.min_frame_count}")
+    _check_finite(clip, fail)
+
+    def joints(a):
+        a = np.asarray(a, dtype=np.float64)
+        return a if joint_order is None else a[:, joint_order]
+
+    def bodies(a):
+        a = np.asarray(a, dtype=np.float64)
+        return a if body_order is None else a[:, body_order]
+
+    body_quat_w = _check_quaternions(bodies(clip.body_quat_w), fps, config, fail)
+    out = dataclasses.replace(
+        clip, fps=fps, joint_pos=joints(clip.joint_pos), joint_vel=joints(clip.joint_vel),
+        body_pos_w=bodies(clip.body_pos_w), body_quat_w=body_quat_w, body_lin_vel_w=bodies(clip.body_lin_vel_w),
+        body_ang_vel_w=bodies(clip.body_ang_vel_w), joint_names=robot.JOINT_NAMES, body_names=robot.BODY_NAMES,
+    )
+    kinematics = kinematics or default_kinematics()
+    _check_joint_limits(out.joint_pos, kinematics.joint_limits, config.joint_limit_margin, fail)
+    if config.check_fk:
+        error = _fk_error(kinematics, out, np.arange(out.frame_count))
+        if error.max() > config.fk_position_tolerance:
+            frame, body = np.unravel_index(int(np.argmax(error > config.fk_position_tolerance)), error.shape)
+            fail(f"stored position of body {robot.BODY_NAMES[body]!r} is {error[frame, body] * 100:.1f} cm from FK "
+                 f"at frame {frame} (tolerance {config.fk_position_tolerance * 100:g} cm)"
+                 + _fk_diagnosis(kinematics, out, config.fk_position_tolerance))
+    return out
