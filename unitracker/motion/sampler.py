@@ -1,0 +1,253 @@
+"""Reference state initialisation: where in the motion library each episode starts.
+
+Starts are drawn on the device for the envs of a mask. The allowed start frames of clip ``c`` (``n_c`` frames at
+``fps_c``) are ``0 .. L_c`` with ``L_c = max(0, n_c - 1 - ceil(start_min_remaining · fps_c))``: at least
+``start_min_remaining`` seconds of motion remain after a start whenever the clip is that long (shorter clips start
+at frame 0). They are cut into bins of ``round(bin_duration · fps_c)`` frames (the last bin of a clip may be
+shorter), and a draw picks a bin, then a frame uniformly inside it.
+
+Bin probabilities:
+
+* prior (``SamplingMode.UNIFORM``): ``prior_b = (1 / clip_count) · span_b / (L_c + 1)``, i.e. a clip uniformly,
+  then a start frame uniformly within it;
+* adaptive (``SamplingMode.ADAPTIVE``): ``p_b = u · prior_b + (1 - u) · rate_b / Σ_b' rate_b'``, with ``u`` the
+  :attr:`SamplerConfig.uniform_ratio` and ``rate_b`` the bin's EMA failure rate; ``p = prior`` until a bin fails.
+
+Failure rates come from episodes: at episode end :meth:`MotionSampler.record_episodes` counts, per bin the env
+started in, the episodes and the failures (device atomics); once per iteration :meth:`MotionSampler.update` folds
+the counts into the rates (``n`` episodes of which ``f`` failed: ``rate ← (1 - w)^n · rate + (1 - (1 - w)^n) · f /
+n``, ``w`` the :attr:`SamplerConfig.failure_ema_weight`) and rebuilds the CDF on the device.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from unitracker.kernels.sampling import SCAN_CHUNK, record_episodes, sample_starts, update_bin_cdf
+from unitracker.motion.library import MotionLibrary
+
+__all__ = ["MotionSampler", "SamplerConfig", "SamplingMode"]
+
+
+class SamplingMode(enum.IntEnum):
+    """How start bins are weighted."""
+
+    UNIFORM = 0
+    """A clip uniformly, then a start frame uniformly within its allowed range (failures are counted, not used)."""
+    ADAPTIVE = 1
+    """The uniform prior mixed with the bins' failure rates (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """Start sampling of the reference motion."""
+
+    mode: SamplingMode = SamplingMode.ADAPTIVE
+    """Bin weighting: uniform prior, or prior mixed with failure rates."""
+    bin_duration: float = 1.0
+    """Length of a start bin [s] (rounded to whole frames per clip)."""
+    start_min_remaining: float = 1.0
+    """Motion [s] that must remain after a start, for clips long enough to allow it."""
+    uniform_ratio: float = 0.1
+    """Probability mass kept on the uniform prior in adaptive mode, in [0, 1]."""
+    failure_ema_weight: float = 0.05
+    """Weight of one episode's outcome in its bin's EMA failure rate, in (0, 1]."""
+    seed: int = 0
+    """Seed of the start draws (keyed with env index and per-env draw counter)."""
+
+
+def _bin_layout(frame_counts: np.ndarray, fps: np.ndarray, config: SamplerConfig) -> dict[str, np.ndarray]:
+    """Bins of every clip, and the prior CDF (computed in float64, last entry exactly 1)."""
+    clip_count = frame_counts.shape[0]
+    clips, firsts, spans, prior = [], [], [], []
+    for c in range(clip_count):
+        margin = math.ceil(config.start_min_remaining * float(fps[c]) - 1e-9)
+        start_count = max(0, int(frame_counts[c]) - 1 - margin) + 1
+        width = max(1, round(config.bin_duration * float(fps[c])))
+        first = np.arange(0, start_count, width)
+        span = np.minimum(width, start_count - first)
+        clips.append(np.full(first.shape, c))
+        firsts.append(first)
+        spans.append(span)
+        prior.append(span / (start_count * clip_count))
+    cdf = np.cumsum(np.concatenate(prior))
+    cdf /= cdf[-1]
+    cdf[-1] = 1.0
+    return {
+        "bin_clip": np.concatenate(clips).astype(np.int32),
+        "bin_frame_first": np.concatenate(firsts).astype(np.int32),
+        "bin_frame_span": np.concatenate(spans).astype(np.int32),
+        "bin_prior_cdf": cdf.astype(np.float32),
+    }
+
+
+_LAYOUT_KEYS = ("bin_clip", "bin_frame_first", "bin_frame_span")
+_STATE_KEYS = ("bin_failure_rate", "bin_episode_count", "bin_failure_count", "bin_cdf", "env_start_bin",
+               "env_draw_count")
+
+
+class MotionSampler:
+    """Per-env start (clip, time) draws with failure-weighted adaptive bins, all on the device.
+
+    Per step (graph-capturable): :meth:`record_episodes` for the envs whose episode ended, then :meth:`sample` for
+    the envs to reset. Per iteration (not per step): :meth:`update`.
+
+    Attributes:
+        library: The motion library sampled from.
+        config: Sampling settings.
+        env_count: Envs served.
+        device: The Warp device of the arrays.
+        bin_count: Bins over all clips.
+        bin_clip: Clip of each bin, shape [bin_count], int32.
+        bin_frame_first: First clip-local start frame of each bin, shape [bin_count], int32.
+        bin_frame_span: Start frames in each bin (>= 1), shape [bin_count], int32.
+        bin_prior_cdf: Inclusive CDF of the uniform prior, shape [bin_count], float32.
+        bin_failure_rate: EMA failure rate per bin in [0, 1], shape [bin_count], float32.
+        bin_episode_count: Episodes ended per bin since the last update, shape [bin_count], int32.
+        bin_failure_count: Failed episodes per bin since the last update, shape [bin_count], int32.
+        bin_cdf: Inclusive CDF the draws use, shape [bin_count], float32.
+        env_start_bin: Bin of each env's current episode (``-1``: none, or already counted), shape [env_count],
+            int32.
+        env_draw_count: Start draws so far per env (its RNG counter), shape [env_count], int32.
+        update_count: Calls of :meth:`update` so far.
+    """
+
+    def __init__(self, library: MotionLibrary, env_count: int, *, config: SamplerConfig = SamplerConfig(),
+                 device: str | wp.Device | None = None):
+        if not config.bin_duration > 0.0 or not config.start_min_remaining >= 0.0:
+            raise ValueError(f"need bin_duration > 0 and start_min_remaining >= 0, got {config}")
+        if not 0.0 <= config.uniform_ratio <= 1.0 or not 0.0 < config.failure_ema_weight <= 1.0:
+            raise ValueError(f"need uniform_ratio in [0, 1] and failure_ema_weight in (0, 1], got {config}")
+        if env_count < 1:
+            raise ValueError(f"need env_count >= 1, got {env_count}")
+        self.library = library
+        self.config = config
+        self.env_count = env_count
+        self.device = wp.get_device(device) if device is not None else library.device
+        if self.device != library.device:
+            raise ValueError(f"library on {library.device}, sampler asked for {self.device}")
+        layout = _bin_layout(library.clip_frame_count.numpy(), library.clip_fps.numpy(), config)
+        self.bin_count = int(layout["bin_clip"].shape[0])
+        d = self.device
+        self.bin_clip = wp.array(layout["bin_clip"], dtype=wp.int32, device=d)
+        self.bin_frame_first = wp.array(layout["bin_frame_first"], dtype=wp.int32, device=d)
+        self.bin_frame_span = wp.array(layout["bin_frame_span"], dtype=wp.int32, device=d)
+        self.bin_prior_cdf = wp.array(layout["bin_prior_cdf"], dtype=wp.float32, device=d)
+        self.bin_failure_rate = wp.zeros(self.bin_count, dtype=wp.float32, device=d)
+        self.bin_episode_count = wp.zeros(self.bin_count, dtype=wp.int32, device=d)
+        self.bin_failure_count = wp.zeros(self.bin_count, dtype=wp.int32, device=d)
+        self.bin_cdf = wp.clone(self.bin_prior_cdf)
+        self.env_start_bin = wp.full(env_count, -1, dtype=wp.int32, device=d)
+        self.env_draw_count = wp.zeros(env_count, dtype=wp.int32, device=d)
+        self.update_count = 0
+        self._bin_partial_cdf = wp.zeros(self.bin_count, dtype=wp.float32, device=d)
+        self._chunk_total = wp.zeros((self.bin_count + SCAN_CHUNK - 1) // SCAN_CHUNK + 1, dtype=wp.float32, device=d)
+
+    # Per step (graph-capturable) ------------------------------------------------------------------------------
+
+    def sample(self, env_mask: wp.array, ref_clip_id: wp.array, ref_time: wp.array) -> None:
+        """Draw a start for every env of the mask; other envs keep their clip, time and start bin bitwise.
+
+        Args:
+            env_mask: Envs to start, shape [env_count], bool.
+            ref_clip_id: Out: clip index per env, shape [env_count], int32
+                (e.g. :attr:`unitracker.kernels.reference.ReferenceBuffers.ref_clip_id`).
+            ref_time: Out: start time [s] on a frame of the clip, shape [env_count], float64
+                (e.g. :attr:`unitracker.kernels.reference.ReferenceBuffers.ref_time`).
+        """
+        self._check_env_arrays(env_mask=env_mask, ref_clip_id=ref_clip_id, ref_time=ref_time)
+        sample_starts(self.config.seed, self.library.clip_fps, self.bin_clip, self.bin_frame_first,
+                      self.bin_frame_span, self.bin_cdf, env_mask, self.env_draw_count, ref_clip_id, ref_time,
+                      self.env_start_bin)
+
+    def record_episodes(self, env_done: wp.array, env_failed: wp.array) -> None:
+        """Count the episodes that ended into the bins they started in (each episode once).
+
+        Args:
+            env_done: Episode ended this step (failure or time-out), shape [env_count], bool.
+            env_failed: Episode ended by a failure, not a time-out, shape [env_count], bool.
+        """
+        self._check_env_arrays(env_done=env_done, env_failed=env_failed)
+        record_episodes(env_done, env_failed, self.env_start_bin, self.bin_episode_count, self.bin_failure_count)
+
+    # Per iteration --------------------------------------------------------------------------------------------
+
+    def update(self) -> None:
+        """Fold the counted episodes into the failure rates and rebuild the CDF (device work: no host sync, no
+        allocation, so it may also be recorded in a graph)."""
+        uniform_ratio = 1.0 if self.config.mode == SamplingMode.UNIFORM else self.config.uniform_ratio
+        update_bin_cdf(self.config.failure_ema_weight, uniform_ratio, self.bin_prior_cdf, self.bin_episode_count,
+                       self.bin_failure_count, self.bin_failure_rate, self._bin_partial_cdf, self._chunk_total,
+                       self.bin_cdf)
+        self.update_count += 1
+
+    def bin_probability(self) -> np.ndarray:
+        """Probability of each bin under the current CDF, shape [bin_count] (a host copy, for logs and tests)."""
+        cdf = self.bin_cdf.numpy().astype(np.float64)
+        return np.diff(cdf, prepend=0.0) / cdf[-1]
+
+    # Checkpoints ----------------------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue bitwise: config, bin layout, statistics, CDF, per-env bins and counters."""
+        state: dict[str, Any] = {
+            "config": {**asdict(self.config), "mode": int(self.config.mode)},
+            "clip_names": list(self.library.clip_names),
+            "env_count": self.env_count,
+            "update_count": self.update_count,
+        }
+        for key in _LAYOUT_KEYS + _STATE_KEYS:
+            state[key] = getattr(self, key).numpy().copy()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` into the existing arrays (captured graphs stay valid).
+
+        Raises:
+            ValueError: if the config, the clip names, the env count or the bin layout differ from this sampler's.
+        """
+        config = _config_from_state(state)
+        if config != self.config:
+            raise ValueError(f"sampler state has config {config}, this sampler has {self.config}")
+        if list(state["clip_names"]) != list(self.library.clip_names):
+            raise ValueError("sampler state was saved for a motion library with other clips")
+        if int(state["env_count"]) != self.env_count:
+            raise ValueError(f"sampler state has {state['env_count']} envs, this sampler {self.env_count}")
+        for key in _LAYOUT_KEYS:
+            if not np.array_equal(state[key], getattr(self, key).numpy()):
+                raise ValueError(f"sampler state has another bin layout ({key} differs)")
+        for key in _STATE_KEYS:
+            target = getattr(self, key)
+            value = np.asarray(state[key])
+            if value.shape != target.shape:
+                raise ValueError(f"sampler state {key} has shape {value.shape}, expected {target.shape}")
+            target.assign(np.ascontiguousarray(value, dtype=wp.dtype_to_numpy(target.dtype)))
+        self.update_count = int(state["update_count"])
+
+    @classmethod
+    def from_state_dict(cls, library: MotionLibrary, state: dict[str, Any], *,
+                        device: str | wp.Device | None = None) -> MotionSampler:
+        """A sampler with the saved config and env count, restored from ``state``."""
+        sampler = cls(library, int(state["env_count"]), config=_config_from_state(state), device=device)
+        sampler.load_state_dict(state)
+        return sampler
+
+    # Helpers --------------------------------------------------------------------------------------------------
+
+    def _check_env_arrays(self, **arrays: wp.array) -> None:
+        for name, array in arrays.items():
+            if array.shape != (self.env_count,) or array.device != self.device:
+                raise ValueError(f"{name} must have shape ({self.env_count},) on {self.device}, "
+                                 f"got {array.shape} on {array.device}")
+
+
+def _config_from_state(state: dict[str, Any]) -> SamplerConfig:
+    fields = dict(state["config"])
+    fields["mode"] = SamplingMode(int(fields["mode"]))
+    return SamplerConfig(**fields)
