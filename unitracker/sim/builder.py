@@ -20,6 +20,8 @@ __all__ = ["RobotLayout", "SimConfig", "build_model", "load_g1_template"]
 
 ROOT_COORD_COUNT = 7
 """Free-joint coordinates per world: position [m] then quaternion (x, y, z, w)."""
+GROUND_FRICTION = 1e-3
+"""Friction of the ground plane: below any robot value, above MuJoCo's minimum (1e-5)."""
 ROOT_DOF_COUNT = 6
 """Free-joint velocities per world: COM linear velocity [m/s] then angular velocity [rad/s], world frame."""
 
@@ -45,7 +47,9 @@ class SimConfig:
     gain_scale: float = 1.0
     """Multiplier on the robot table's kp and kd (tests use stiff gains to make the robot stand)."""
     friction: float = 1.0
-    """Sliding friction coefficient of the robot's collision shapes (the MJCF's default)."""
+    """Sliding friction coefficient of the robot's collision shapes (the MJCF's default). The ground's is
+    :data:`GROUND_FRICTION`: MuJoCo takes the larger coefficient of two touching geoms, so the robot's shapes alone
+    set (and randomise) the contact friction."""
     root_height: float = robot.DEFAULT_ROOT_HEIGHT
     """Initial pelvis height [m] of every world."""
     visuals: bool = False
@@ -148,7 +152,8 @@ def build_model(config: SimConfig, *, device=None):
     template = load_g1_template(config)
     scene = newton.ModelBuilder()
     scene.replicate(template, config.world_count)
-    scene.add_ground_plane()
+    ground = newton.ModelBuilder.ShapeConfig(mu=GROUND_FRICTION)
+    scene.add_ground_plane(cfg=ground)
     model = scene.finalize(device=device)
     layout = RobotLayout(
         body_count=template.body_count,

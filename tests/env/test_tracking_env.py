@@ -1,0 +1,146 @@
+"""The tracking environment end to end on CPU: contract, history, isolation of resets and NaNs, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from unitracker.env import TrackingEnv, teacher_env_config
+from unitracker.kernels.terminations import DoneReason
+from unitracker.motion.library import MotionLibrary
+
+ENV_COUNT = 6
+
+
+def make_env(env_clips, device, **changes) -> TrackingEnv:
+    config = teacher_env_config(ENV_COUNT)
+    config = dataclasses.replace(config, **changes)
+    return TrackingEnv(config, MotionLibrary.from_clips(env_clips, device=device), device=device)
+
+
+def random_actions(step: int) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(1000 + step)
+    return 0.3 * torch.randn(ENV_COUNT, 23, generator=generator)
+
+
+def snapshot(env: TrackingEnv) -> dict[str, np.ndarray]:
+    out = {f"obs_{k}": v.numpy().copy() for k, v in env.obs.items()}
+    out |= {"reward": env.reward.numpy().copy(), "joint_q": env.sim.state.joint_q.numpy().reshape(ENV_COUNT, -1).copy(),
+            "ref_time": env.reference.ref_time.numpy().copy(), "history": env._history.numpy().copy(),
+            "episode_step": env.episode_step.numpy().copy()}
+    return out
+
+
+def run(env: TrackingEnv, steps: int, start: int = 0) -> None:
+    for k in range(start, start + steps):
+        env.step(random_actions(k))
+
+
+@pytest.fixture(scope="module")
+def env(env_clips, device) -> TrackingEnv:
+    return make_env(env_clips, device)
+
+
+def test_step_contract_and_shapes(env):
+    """Step once: obs, reward and flags have the documented shapes and are finite; the obs are live views."""
+    obs = env.reset()
+    layout = env.obs_layout
+    assert obs["teacher"].shape == (ENV_COUNT, layout.teacher_size)
+    assert obs["critic"].shape == (ENV_COUNT, layout.critic_size)
+    assert obs["student"].shape == (ENV_COUNT, layout.student_size)
+    obs2, reward, terminated, truncated, info = env.step(torch.zeros(ENV_COUNT, 23))
+    assert obs2["teacher"].data_ptr() == obs["teacher"].data_ptr()
+    assert reward.shape == (ENV_COUNT,) and terminated.dtype == torch.bool and truncated.dtype == torch.bool
+    assert info["reward_terms"].shape == (ENV_COUNT, len(env.reward_term_names))
+    for value in (*obs2.values(), reward, info["reward_terms"]):
+        assert torch.isfinite(value).all()
+    np.testing.assert_allclose(info["reward_terms"].sum(dim=1).numpy(), reward.numpy(), rtol=1e-5, atol=1e-5)
+    assert (reward > 0).all(), "a robot starting on its reference earns tracking reward"
+
+
+def test_history_is_fresh_right_after_reset(env):
+    """Reset env 2 mid-run: every history slot of env 2 holds its first proprio; the student obs repeats it."""
+    run(env, 5)
+    env.reset_envs([2])
+    history = env._history.numpy()[2]
+    assert np.all(history == history[0])
+    proprio = env.obs_layout.proprio_size
+    student = env.obs["student"].numpy()[2]
+    blocks = student[: env.obs_layout.history_length * proprio].reshape(-1, proprio)
+    np.testing.assert_array_equal(blocks, np.broadcast_to(history[0], blocks.shape))
+    env.step(random_actions(99))
+    blocks = env.obs["student"].numpy()[2][: env.obs_layout.history_length * proprio].reshape(-1, proprio)
+    np.testing.assert_array_equal(blocks[:-1], np.broadcast_to(history[0], blocks[:-1].shape))
+    assert not np.array_equal(blocks[-1], history[0])
+
+
+def test_masked_reset_leaves_other_envs_bitwise_unchanged(env_clips, device):
+    """Reset env 1 at step 5 in one run: every other env's state, obs, reward, time and history equal a clean run."""
+    reset_run, clean_run = make_env(env_clips, device), make_env(env_clips, device)
+    for e in (reset_run, clean_run):
+        run(e, 5)
+    reset_run.reset_envs([1])
+    for e in (reset_run, clean_run):
+        run(e, 8, start=5)
+    a, b = snapshot(reset_run), snapshot(clean_run)
+    others = [i for i in range(ENV_COUNT) if i != 1]
+    for key in a:
+        np.testing.assert_array_equal(a[key][others], b[key][others], err_msg=key)
+    assert not np.array_equal(a["joint_q"][1], b["joint_q"][1])
+
+
+def test_nan_envs_reset_alone_and_others_stay_bitwise_clean(env_clips, device):
+    """Put NaN into the joint velocities of envs 1 and 3: they end as NONFINITE, invalid, with zero reward, restart
+    finite; the other envs equal a clean run bitwise."""
+    poisoned, clean = make_env(env_clips, device), make_env(env_clips, device)
+    for e in (poisoned, clean):
+        run(e, 4)
+    joint_qd = poisoned.sim.torch_views().joint_qd
+    joint_qd[[1, 3], 8] = float("nan")
+    for e in (poisoned, clean):
+        e.step(random_actions(4))
+    reasons = poisoned.done_reason.numpy()
+    for i in (1, 3):
+        assert reasons[i] & DoneReason.NONFINITE
+        assert not poisoned.valid[i] and not poisoned.terminated[i] and poisoned.truncated[i]
+        assert poisoned.reward[i] == 0.0
+        assert torch.all(poisoned.terminal_obs["critic"][i] == 0.0)
+    assert torch.isfinite(poisoned.obs["teacher"]).all() and torch.isfinite(poisoned.obs["student"]).all()
+    for e in (poisoned, clean):
+        run(e, 10, start=5)
+    assert np.isfinite(poisoned.sim.state.joint_q.numpy()).all()
+    a, b = snapshot(poisoned), snapshot(clean)
+    others = [0, 2, 4, 5]
+    for key in a:
+        np.testing.assert_array_equal(a[key][others], b[key][others], err_msg=key)
+
+
+def test_same_seed_same_rollout_other_seed_differs(env_clips, device):
+    """Two envs with one seed produce bitwise equal rollouts; another sampler seed draws other starts."""
+    first, second = make_env(env_clips, device), make_env(env_clips, device)
+    config = teacher_env_config(ENV_COUNT)
+    other = make_env(env_clips, device, sampler=dataclasses.replace(config.sampler, seed=7))
+    for e in (first, second, other):
+        run(e, 30)
+    a, b, c = snapshot(first), snapshot(second), snapshot(other)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert not np.array_equal(a["ref_time"], c["ref_time"])
+
+
+def test_end_of_clip_is_a_time_out(env_clips, device):
+    """Run past every clip's end: episodes end with END_OF_CLIP as truncations, never as terminations."""
+    config = teacher_env_config(ENV_COUNT)
+    env = make_env(env_clips, device, termination=dataclasses.replace(config.termination, early_termination=False))
+    seen = np.zeros(ENV_COUNT, dtype=bool)
+    for _ in range(300):
+        env.step(torch.zeros(ENV_COUNT, 23))
+        reasons = env.done_reason.numpy()
+        ended = (reasons & int(DoneReason.END_OF_CLIP)) != 0
+        assert not env.terminated[torch.from_numpy(ended)].any()
+        assert env.truncated[torch.from_numpy(ended)].all()
+        seen |= ended
+    assert seen.all()

@@ -1,0 +1,63 @@
+"""Policy actions -> PD position targets, through an optional per-env delay line.
+
+``target_q[j] = default_pos[j] + scale[j] · clip(a_{t - delay}[j], -clip, clip)`` for the 23 actuated joints.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+__all__ = ["apply_actions"]
+
+ROOT_COORD_COUNT = 7
+
+
+@wp.kernel
+def _apply_actions(
+    # Model:
+    default_pos: wp.array[float],
+    action_scale: wp.array[float],
+    action_clip: float,
+    # In:
+    action_in: wp.array2d[float],
+    action_delay_in: wp.array[wp.int32],
+    episode_step_in: wp.array[wp.int32],
+    # Out:
+    action_line_out: wp.array3d[float],
+    applied_action_out: wp.array2d[float],
+    joint_target_q_out: wp.array2d[float],
+):
+    env, j = wp.tid()
+    length = action_line_out.shape[1]
+    step = episode_step_in[env]
+    action_line_out[env, step % length, j] = wp.clamp(action_in[env, j], -action_clip, action_clip)
+    delay = wp.min(action_delay_in[env], length - 1)
+    # Before the first `delay` steps of an episode the line still holds the zeros written at reset: the default pose.
+    a = action_line_out[env, (step - delay + length) % length, j]
+    applied_action_out[env, j] = a
+    joint_target_q_out[env, ROOT_COORD_COUNT + j] = default_pos[j] + action_scale[j] * a
+
+
+def apply_actions(
+    default_pos: wp.array, action_scale: wp.array, action_clip: float, action: wp.array, action_delay: wp.array,
+    episode_step: wp.array, action_line: wp.array, applied_action: wp.array, joint_target_q: wp.array,
+) -> None:
+    """Write PD targets from the policy's actions.
+
+    Args:
+        default_pos: Default joint positions [rad], shape [23].
+        action_scale: Action scale [rad per unit], shape [23].
+        action_clip: Bound on each action entry before scaling.
+        action: Policy actions of this step, shape [E, 23] (written by torch).
+        action_delay: Per-env delay [control steps], shape [E], int32.
+        episode_step: Control steps since each env's reset, shape [E], int32.
+        action_line: Out: delay line of clipped actions, shape [E, max_delay + 1, 23]; zeroed at reset.
+        applied_action: Out: the clipped, delayed action that reaches the joints, shape [E, 23].
+        joint_target_q: Out: PD targets in the coordinate layout, shape [E, 30] (entries 7.. written).
+    """
+    env_count, joint_count = action.shape
+    wp.launch(
+        _apply_actions, dim=(env_count, joint_count),
+        inputs=[default_pos, action_scale, action_clip, action, action_delay, episode_step],
+        outputs=[action_line, applied_action, joint_target_q], device=action.device,
+    )

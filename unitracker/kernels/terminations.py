@@ -1,0 +1,132 @@
+"""Episode ends as a per-env bitmask of done reasons.
+
+Failures (``FALL``, ``TRACKING``) are terminations; ``END_OF_CLIP`` and ``TIME_LIMIT`` are time-outs (truncations,
+bootstrapped by the learner); ``NONFINITE`` and ``OVERFLOW`` end the episode too but mark the transition invalid
+(masked out of learning), and the env is reset alone.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import warp as wp
+
+from unitracker.kernels.math import gravity_projected
+
+__all__ = ["FAILURE_BITS", "INVALID_BITS", "DoneReason", "update_terminations"]
+
+
+class DoneReason(enum.IntFlag):
+    """Why an env's episode ended (bits may combine)."""
+
+    NONE = 0
+    FALL = 1
+    """Root-frame projected gravity beyond the limit in x or y (the paper's orientation condition)."""
+    TRACKING = 2
+    """Mean keypoint distance to the reference beyond the limit (the paper's tracking tolerance)."""
+    END_OF_CLIP = 4
+    """The reference reached the clip's last frame: a time-out, not a failure."""
+    TIME_LIMIT = 8
+    """The episode reached its step limit: a time-out."""
+    NONFINITE = 16
+    """The joint state is not finite (the solver diverged): invalid transition."""
+    OVERFLOW = 32
+    """The solver's contact or constraint capacity overflowed during the step: invalid transition."""
+
+
+_FALL = wp.constant(int(DoneReason.FALL))
+_TRACKING = wp.constant(int(DoneReason.TRACKING))
+_END_OF_CLIP = wp.constant(int(DoneReason.END_OF_CLIP))
+_TIME_LIMIT = wp.constant(int(DoneReason.TIME_LIMIT))
+_NONFINITE = wp.constant(int(DoneReason.NONFINITE))
+_OVERFLOW = wp.constant(int(DoneReason.OVERFLOW))
+FAILURE_BITS = wp.constant(int(DoneReason.FALL | DoneReason.TRACKING))
+"""Bits that make an episode a failure."""
+INVALID_BITS = wp.constant(int(DoneReason.NONFINITE | DoneReason.OVERFLOW))
+"""Bits that make a transition invalid."""
+
+
+@wp.kernel
+def _terminations(
+    # Model:
+    keypoint_index: wp.array[wp.int32],
+    gravity_xy_limit: float,
+    keypoint_distance_limit: float,
+    max_episode_steps: int,
+    early_termination: bool,
+    # In:
+    finite_in: wp.array[wp.bool],
+    overflow_in: wp.array[wp.int32],
+    episode_step_in: wp.array[wp.int32],
+    ref_done_in: wp.array[wp.bool],
+    body_pos_in: wp.array2d[wp.vec3],
+    body_quat_in: wp.array2d[wp.quat],
+    ref_body_pos_in: wp.array3d[wp.vec3],
+    # Out:
+    keypoint_distance_out: wp.array[float],
+    done_reason_out: wp.array[wp.int32],
+    terminated_out: wp.array[wp.bool],
+    truncated_out: wp.array[wp.bool],
+    valid_out: wp.array[wp.bool],
+    reset_out: wp.array[wp.bool],
+):
+    env = wp.tid()
+    reason = int(0)
+    distance = float(0.0)
+    for k in range(keypoint_index.shape[0]):
+        b = keypoint_index[k]
+        distance += wp.length(ref_body_pos_in[env, 0, b] - body_pos_in[env, b])
+    distance = distance / float(keypoint_index.shape[0])
+    keypoint_distance_out[env] = distance
+    if not finite_in[env]:
+        reason = reason | _NONFINITE
+    else:
+        g = gravity_projected(body_quat_in[env, 0])
+        if early_termination:
+            if wp.abs(g[0]) > gravity_xy_limit or wp.abs(g[1]) > gravity_xy_limit:
+                reason = reason | _FALL
+            if distance > keypoint_distance_limit:
+                reason = reason | _TRACKING
+    if overflow_in[env] != 0:
+        reason = reason | _OVERFLOW
+    if ref_done_in[env]:
+        reason = reason | _END_OF_CLIP
+    if episode_step_in[env] >= max_episode_steps:
+        reason = reason | _TIME_LIMIT
+    done_reason_out[env] = reason
+    failed = (reason & FAILURE_BITS) != 0
+    invalid = (reason & INVALID_BITS) != 0
+    terminated_out[env] = failed and not invalid
+    truncated_out[env] = reason != 0 and not (failed and not invalid)
+    valid_out[env] = not invalid
+    reset_out[env] = reason != 0
+
+
+def update_terminations(
+    keypoint_index: wp.array, config, robot, overflow: wp.array, episode_step: wp.array, reference,
+    keypoint_distance: wp.array, done_reason: wp.array, terminated: wp.array, truncated: wp.array,
+    valid: wp.array, reset: wp.array,
+) -> None:
+    """Evaluate the done reasons of every env after its physics step.
+
+    Args:
+        keypoint_index: Body index of each tracked keypoint, shape [14], int32.
+        config: :class:`unitracker.env.config.TerminationConfig`.
+        robot: :class:`unitracker.kernels.state.RobotState` (``finite`` and world-frame link poses).
+        overflow: Solver overflow bits of the last control step, shape [E].
+        episode_step: Control steps since reset (after this step), shape [E].
+        reference: :class:`unitracker.kernels.reference.ReferenceBuffers` (frame 0 is now).
+        keypoint_distance: Out: mean keypoint distance [m], world frame, shape [E].
+        done_reason: Out: :class:`DoneReason` bits, shape [E], int32.
+        terminated: Out: ended by a failure (and valid), shape [E], bool.
+        truncated: Out: ended otherwise (time-out or invalid), shape [E], bool.
+        valid: Out: the transition may be learned from, shape [E], bool.
+        reset: Out: the env must be reset now, shape [E], bool.
+    """
+    wp.launch(
+        _terminations, dim=done_reason.shape[0],
+        inputs=[keypoint_index, config.gravity_xy_limit, config.keypoint_distance_limit, config.max_episode_steps,
+                config.early_termination, robot.finite, overflow, episode_step, reference.ref_done,
+                robot.body_pos_w, robot.body_quat_w, reference.ref_body_pos_w],
+        outputs=[keypoint_distance, done_reason, terminated, truncated, valid, reset], device=done_reason.device,
+    )
