@@ -1,13 +1,17 @@
-"""Throughput of the G1 simulation for a list of world counts.
+"""Throughput of the G1 simulation, the tracking environment and the reference sampler.
 
-    python train/bench.py --device cuda --num-envs 1024 4096 8192 16384
-    python train/bench.py --device cpu --num-envs 4 16
+    python train/bench.py --device cuda --num-envs 1024 4096 8192 16384                 # physics only
+    python train/bench.py --device cuda --mode env --num-envs 1024 4096 8192 16384      # env and physics
+    python train/bench.py --device cuda --mode reference --num-envs 8192                # motion library
+    python train/bench.py --device cpu --mode env --num-envs 4 16
 
-Mode ``physics``: the captured control step alone (4 substeps of MuJoCo-Warp, no environment kernels), with every
-robot holding its default pose under PD. Prints a table, then one JSON line:
-``{"device": ..., "solver": ..., "results": [{"num_envs", "physics_steps_per_s", "control_steps_per_s",
-"ms_per_control_step", "gpu_mem_mb"}, ...]}``. Env-steps are per robot: 4096 worlds at one control step each make
-4096 control steps. A benchmark prints measurements; it never passes or fails.
+``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
+default pose under PD. ``env``: the full captured tracking step (all kernels, zero actions, resets included) *and*
+physics-only on a simulator of the same settings, measured in the same run, with a per-stage breakdown (each stage
+run eagerly between device syncs) and, on CUDA, the time of every kernel. ``reference``: the reference-window
+kernel and time advance (k future frames) over the default dataset. Env-steps count robots: 4096 envs stepped once
+make 4096 env-steps. The last line printed is one JSON object. A benchmark prints measurements; it never passes or
+fails.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import dataclasses
 import gc
 import json
 import time
+from collections import defaultdict
 from dataclasses import dataclass
 from typing import Literal
 
@@ -30,15 +35,21 @@ class Args:
     device: str = "cuda"
     """Warp device (``cpu``, ``cuda`` or ``cuda:N``)."""
     num_envs: tuple[int, ...] = (1024, 4096, 8192, 16384)
-    """World counts to measure, one simulator each."""
-    mode: Literal["physics"] = "physics"
+    """World counts to measure, one simulator (and env) each."""
+    mode: Literal["physics", "env", "reference"] = "physics"
     """What a step contains."""
     steps: int = 200
     """Timed control steps per world count."""
     warmup_steps: int = 20
     """Untimed control steps before timing (graph upload, contact settling)."""
+    profile_steps: int = 10
+    """Eager steps of the per-stage (and per-kernel) breakdown in ``env`` mode."""
     gain_scale: float = 10.0
-    """PD gain multiplier; stiff gains keep the robots standing, so contacts match a tracking run."""
+    """PD gain multiplier in ``physics`` mode; stiff gains keep robots standing, so contacts match tracking."""
+    future_count: int = 5
+    """Future reference frames in ``reference`` mode."""
+    seed_count: int = 25
+    """Generator seeds per family of the procedural dataset (``env`` and ``reference`` modes)."""
     sim: SimConfig = SimConfig()
     """Physics settings (``world_count`` is overridden by ``num_envs``)."""
 
@@ -47,49 +58,140 @@ def _used_mb(device) -> float | None:
     if device.is_cpu:
         return None
     if device.is_mempool_enabled:
-        return wp.get_mempool_used_mem_high(device) / 2**20
+        return wp.get_mempool_used_mem_current(device) / 2**20
     return (device.total_memory - device.free_memory) / 2**20
 
 
-def measure_physics(args: Args, world_count: int) -> dict:
+def _timed(step, steps: int, device) -> float:
+    wp.synchronize_device(device)
+    start = time.perf_counter()
+    for _ in range(steps):
+        step()
+    wp.synchronize_device(device)
+    return time.perf_counter() - start
+
+
+def measure_physics(args: Args, world_count: int, gain_scale: float) -> dict:
     """Time the captured physics-only control step at one world count."""
     device = wp.get_device(args.device)
-    config = dataclasses.replace(args.sim, world_count=world_count, gain_scale=args.gain_scale)
+    config = dataclasses.replace(args.sim, world_count=world_count, gain_scale=gain_scale)
+    before = _used_mb(device)
     sim = Simulator(config, device=device)
     sim.capture()
     for _ in range(args.warmup_steps):
         sim.step()
-    wp.synchronize_device(device)
-    start = time.perf_counter()
-    for _ in range(args.steps):
-        sim.step()
-    wp.synchronize_device(device)
-    elapsed = time.perf_counter() - start
-    overflowed = int((sim.overflow.numpy() != 0).sum())
+    elapsed = _timed(sim.step, args.steps, device)
+    used = _used_mb(device)
     result = {
         "num_envs": world_count,
         "physics_steps_per_s": world_count * args.steps * config.decimation / elapsed,
         "control_steps_per_s": world_count * args.steps / elapsed,
         "ms_per_control_step": 1e3 * elapsed / args.steps,
-        "gpu_mem_mb": _used_mb(device),
-        "overflowed_worlds": overflowed,
+        "gpu_mem_mb": None if used is None else used - before,
+        "overflowed_worlds": int((sim.overflow.numpy() != 0).sum()),
     }
     del sim
     gc.collect()
     return result
 
 
+def _train_library(args: Args, device):
+    from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
+    from unitracker.motion.library import MotionLibrary
+
+    dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=False))
+    return MotionLibrary.from_clips(dataset.split_clips(Split.TRAIN), device=device)
+
+
+def _profile_env(env, steps: int, device) -> tuple[dict, dict]:
+    """Mean ms per stage over eager steps, and on CUDA the mean ms per kernel."""
+    stage_ms: dict[str, float] = defaultdict(float)
+    kernel_ms: dict[str, float] = defaultdict(float)
+    if device.is_cuda:
+        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    for _ in range(steps):
+        for name, stage in env.stages():
+            wp.synchronize_device(device)
+            start = time.perf_counter()
+            stage()
+            wp.synchronize_device(device)
+            stage_ms[name] += 1e3 * (time.perf_counter() - start) / steps
+    if device.is_cuda:
+        for record in wp.timing_end():
+            kernel_ms[record.name[:80]] += record.elapsed / steps
+    return dict(stage_ms), dict(sorted(kernel_ms.items(), key=lambda kv: -kv[1])[:20])
+
+
+def measure_env(args: Args, world_count: int, library) -> dict:
+    """The full tracking step and, in the same run, physics-only with the same physics settings."""
+    import torch
+
+    from unitracker.env import TrackingEnv, teacher_env_config
+
+    device = wp.get_device(args.device)
+    physics = measure_physics(args, world_count, gain_scale=args.sim.gain_scale)
+    config = teacher_env_config(world_count)
+    config = dataclasses.replace(config, sim=dataclasses.replace(args.sim, world_count=world_count))
+    before = _used_mb(device)
+    env = TrackingEnv(config, library, device=device)
+    zeros = torch.zeros_like(env.action)
+    for _ in range(args.warmup_steps):
+        env.step(zeros)
+    elapsed = _timed(lambda: env.step(), args.steps, device)
+    used = _used_mb(device)
+    stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device)
+    env_rate = world_count * args.steps / elapsed
+    result = {
+        "num_envs": world_count,
+        "env_steps_per_s": env_rate,
+        "physics_control_steps_per_s": physics["control_steps_per_s"],
+        "env_over_physics": env_rate / physics["control_steps_per_s"],
+        "ms_per_env_step": 1e3 * elapsed / args.steps,
+        "ms_per_physics_step": physics["ms_per_control_step"],
+        "gpu_mem_mb": None if used is None else used - before,
+        "gpu_mem_mb_per_1k_envs": None if used is None else (used - before) * 1000 / world_count,
+        "stage_ms": stage_ms,
+        "kernel_ms": kernel_ms,
+    }
+    del env
+    gc.collect()
+    return result
+
+
+def measure_reference(args: Args, world_count: int, library) -> dict:
+    from unitracker.kernels.reference import measure_reference_throughput
+
+    result = measure_reference_throughput(library, world_count, args.future_count, args.device, args.steps)
+    return {"num_envs": world_count, **result}
+
+
 def main(args: Args) -> None:
     wp.config.quiet = True
     wp.init()
-    results = [measure_physics(args, n) for n in args.num_envs]
-    solver = dataclasses.replace(args.sim, gain_scale=args.gain_scale).solver_settings()
-    print(f"{args.mode} throughput on {args.device} ({solver})")
-    print(f"{'envs':>7} {'physics steps/s':>16} {'control steps/s':>16} {'ms/control step':>16} {'GPU MB':>8} {'overflow':>8}")
-    for r in results:
-        print(f"{r['num_envs']:>7} {r['physics_steps_per_s']:>16,.0f} {r['control_steps_per_s']:>16,.0f} "
-              f"{r['ms_per_control_step']:>16.2f} {r['gpu_mem_mb'] or float('nan'):>8.0f} {r['overflowed_worlds']:>8}")
-    print(json.dumps({"device": str(wp.get_device(args.device)), "mode": args.mode, "solver": solver,
+    device = wp.get_device(args.device)
+    if args.mode == "physics":
+        results = [measure_physics(args, n, args.gain_scale) for n in args.num_envs]
+        print(f"physics throughput on {device} ({dataclasses.replace(args.sim, gain_scale=args.gain_scale).solver_settings()})")
+        print(f"{'envs':>7} {'physics steps/s':>16} {'control steps/s':>16} {'ms/control step':>16} {'GPU MB':>8}")
+        for r in results:
+            print(f"{r['num_envs']:>7} {r['physics_steps_per_s']:>16,.0f} {r['control_steps_per_s']:>16,.0f} "
+                  f"{r['ms_per_control_step']:>16.2f} {r['gpu_mem_mb'] or float('nan'):>8.0f}")
+    else:
+        library = _train_library(args, device)
+        print(f"motion library: {library.describe()}")
+        if args.mode == "env":
+            results = [measure_env(args, n, library) for n in args.num_envs]
+            print(f"env throughput on {device} ({args.sim.solver_settings()})")
+            print(f"{'envs':>7} {'env steps/s':>14} {'physics steps/s':>16} {'ratio':>6} {'MB/1k envs':>11}")
+            for r in results:
+                print(f"{r['num_envs']:>7} {r['env_steps_per_s']:>14,.0f} {r['physics_control_steps_per_s']:>16,.0f} "
+                      f"{r['env_over_physics']:>6.2f} {r['gpu_mem_mb_per_1k_envs'] or float('nan'):>11.1f}")
+                print("        stage ms: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items()))
+        else:
+            results = [measure_reference(args, n, library) for n in args.num_envs]
+            for r in results:
+                print(json.dumps(r))
+    print(json.dumps({"device": str(device), "mode": args.mode, "solver": args.sim.solver_settings(),
                       "results": results}))
 
 

@@ -158,6 +158,9 @@ class EnvConfig:
     """[m] added to the reference root height at reference state initialisation."""
     penalty_scale: float = 1.0
     """Initial curriculum scale of the regularisation and penalty rewards (the learner changes it at run time)."""
+    auto_reset: bool = True
+    """Reset done envs inside the step (training). Off for evaluation: a done env keeps running (its reference
+    clamped at the clip's end) and the evaluator stops reading it."""
 
     @property
     def env_count(self) -> int:

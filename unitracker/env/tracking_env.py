@@ -108,6 +108,7 @@ class TrackingEnv:
         self._reset_mask = wp.zeros(e, dtype=wp.bool, device=d)
         self._all_envs = wp.ones(e, dtype=wp.bool, device=d)
         self._eager_mask = wp.zeros(e, dtype=wp.bool, device=d)
+        self._no_envs = wp.zeros(e, dtype=wp.bool, device=d)
         self._reset_joint_q = wp.zeros((e, layout.joint_coord_count), dtype=float, device=d)
         self._reset_joint_qd = wp.zeros((e, layout.joint_dof_count), dtype=float, device=d)
         self._pending_randomization = wp.ones(e, dtype=wp.bool, device=d)
@@ -151,33 +152,57 @@ class TrackingEnv:
 
     # The step -------------------------------------------------------------------------------------------------
 
-    def _control_step(self) -> None:
+    def stages(self) -> list[tuple[str, callable]]:
+        """The Warp work of one control step as named stages, in order (the profiler times them one by one)."""
         c = self.config
-        actions_k.apply_actions(self._default_pos, self._action_scale, c.action.clip, self._action,
-                                self._action_delay, self._episode_step, self._action_line, self._applied_action,
-                                self._joint_target_q)
-        if c.randomization.dynamics:
-            dr_k.perturb(c.randomization, self._step_count, self._episode_step, self._joint_f, self._joint_qd)
-        self.sim._control_step()
-        reset_k.advance_episode(self._episode_step, self._step_count)
-        advance_reference_time(self.reference)
-        update_reference(self.library, self.reference)
-        update_robot_state(self.sim.model, self.sim.state, self.env_count, self.body_count, self.robot)
-        update_terminations(self._keypoint_index, c.termination, self.robot, self.sim.overflow, self._episode_step,
-                            self.reference, self._keypoint_distance, self._done_reason, self._terminated,
-                            self._truncated, self._valid, self._reset_mask)
-        update_rewards(self._reward_weight, self._reward_sigma, self._curriculum, self._keypoint_index,
-                       self._feet_index, self._actuated_index, c.reward.contact_force_threshold, self.sim.model,
-                       self.robot, self._joint_q, self._joint_qd, self._joint_target_q, self._feet_force,
-                       self._applied_action, self._last_action, self._done_reason, self.reference,
-                       self._reward_terms, self._reward)
-        wp.copy(self._last_action, self._applied_action)
-        self._observe_privileged(self._all_envs)
-        wp.copy(self._terminal_teacher, self._teacher)
-        wp.copy(self._terminal_critic, self._critic)
-        self.sampler.record_episodes(self._reset_mask, self._terminated)
-        self._reset_envs(self._reset_mask)
-        self._observe_student(self._all_envs, self._reset_mask)
+
+        def actions():
+            actions_k.apply_actions(self._default_pos, self._action_scale, c.action.clip, self._action,
+                                    self._action_delay, self._episode_step, self._action_line,
+                                    self._applied_action, self._joint_target_q)
+            if c.randomization.dynamics:
+                dr_k.perturb(c.randomization, self._step_count, self._episode_step, self._joint_f, self._joint_qd)
+
+        def reference():
+            reset_k.advance_episode(self._episode_step, self._step_count)
+            advance_reference_time(self.reference)
+            update_reference(self.library, self.reference)
+
+        def dones_and_rewards():
+            update_robot_state(self.sim.model, self.sim.state, self.env_count, self.body_count, self.robot)
+            update_terminations(self._keypoint_index, c.termination, self.robot, self.sim.overflow,
+                                self._episode_step, self.reference, self._keypoint_distance, self._done_reason,
+                                self._terminated, self._truncated, self._valid, self._reset_mask)
+            update_rewards(self._reward_weight, self._reward_sigma, self._curriculum, self._keypoint_index,
+                           self._feet_index, self._actuated_index, c.reward.contact_force_threshold, self.sim.model,
+                           self.robot, self._joint_q, self._joint_qd, self._joint_target_q, self._feet_force,
+                           self._applied_action, self._last_action, self._done_reason, self.reference,
+                           self._reward_terms, self._reward)
+            wp.copy(self._last_action, self._applied_action)
+
+        def observations():
+            self._observe_privileged(self._all_envs)
+            wp.copy(self._terminal_teacher, self._teacher)
+            wp.copy(self._terminal_critic, self._critic)
+
+        def resets():
+            self.sampler.record_episodes(self._reset_mask, self._terminated)
+            self._reset_envs(self._reset_mask)
+
+        refilled = self._reset_mask if c.auto_reset else self._no_envs
+
+        def student():
+            self._observe_student(self._all_envs, refilled)
+
+        stages = [("actions", actions), ("physics", self.sim._control_step), ("reference", reference),
+                  ("dones_rewards", dones_and_rewards), ("observations", observations)]
+        if c.auto_reset:
+            stages.append(("resets", resets))
+        return stages + [("student_obs", student)]
+
+    def _control_step(self) -> None:
+        for _, stage in self.stages():
+            stage()
 
     def _observe_privileged(self, env_mask: wp.array) -> None:
         obs_k.teacher_observations(self._default_pos, self._actuated_index, env_mask, self.robot, self._joint_q,
@@ -187,9 +212,10 @@ class TrackingEnv:
         obs_k.zero_invalid_rows(self._valid, self._teacher)
         obs_k.zero_invalid_rows(self._valid, self._critic)
 
-    def _reset_envs(self, env_mask: wp.array) -> None:
+    def _reset_envs(self, env_mask: wp.array, *, sample: bool = True) -> None:
         """Reference state initialisation of the envs of ``env_mask`` and their fresh observations."""
-        self.sampler.sample(env_mask, self.reference.ref_clip_id, self.reference.ref_time)
+        if sample:
+            self.sampler.sample(env_mask, self.reference.ref_clip_id, self.reference.ref_time)
         update_reference(self.library, self.reference)
         reset_k.reference_joint_state(self._body_com, self._actuated_index, self.config.reset_height_offset,
                                       env_mask, self.reference, self._reset_joint_q, self._reset_joint_qd)
@@ -252,13 +278,30 @@ class TrackingEnv:
         self._observe_student(self._all_envs, self._all_envs)
         return self.obs
 
-    def reset_envs(self, env_ids) -> None:
-        """Reset the given envs now (eagerly, between steps); every other env is left bitwise unchanged."""
+    def reset_envs(self, env_ids, *, clip_ids=None, start_times=None) -> None:
+        """Reset the given envs now (eagerly, between steps); every other env is left bitwise unchanged.
+
+        Args:
+            env_ids: Envs to reset.
+            clip_ids: Library clip index per env to start (with ``start_times``, seconds, default 0); None
+                draws starts from the sampler.
+        """
+        env_ids = np.asarray(env_ids, dtype=np.int64)
         mask = np.zeros(self.env_count, dtype=bool)
-        mask[np.asarray(env_ids, dtype=np.int64)] = True
+        mask[env_ids] = True
         self._eager_mask.assign(mask)
-        self._reset_envs(self._eager_mask)
+        if clip_ids is None:
+            self._reset_envs(self._eager_mask)
+        else:
+            clip_id = self.reference.ref_clip_id.numpy().copy()
+            time = self.reference.ref_time.numpy().copy()
+            clip_id[env_ids] = np.asarray(clip_ids, dtype=np.int32)
+            time[env_ids] = 0.0 if start_times is None else np.asarray(start_times, dtype=np.float64)
+            self.reference.ref_clip_id.assign(clip_id)
+            self.reference.ref_time.assign(time)
+            self._reset_envs(self._eager_mask, sample=False)
         self._observe_student(self._eager_mask, self._eager_mask)
+        self._eager_mask.zero_()
 
     # Between rollouts -----------------------------------------------------------------------------------------
 

@@ -1,0 +1,121 @@
+"""Deterministic evaluation sweeps: every clip of a split played from its first frame, no randomisation or noise.
+
+Clips are played in batches of up to ``env_count`` envs, env ``i`` of a batch on clip ``i``. Each env is read
+from its reset (frame 0) until its first done: a failure ends it as failed; reaching the clip's last frame ends
+it as tracked. The frames read feed :func:`unitracker.eval.metrics.evaluate_clip`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from unitracker import robot
+from unitracker.env.config import EnvConfig, RandomizationConfig
+from unitracker.eval.metrics import ClipMetrics, evaluate_clip
+from unitracker.kernels.terminations import DoneReason
+
+__all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
+
+Policy = Callable[[dict], "object"]
+"""Maps the env's observation dict to actions, a [E, 23] torch tensor."""
+
+
+def evaluation_config(base: EnvConfig, env_count: int, *, max_frames: int, noise_level: int = 0) -> EnvConfig:
+    """``base`` made deterministic for evaluation: no randomisation, given noise level, no auto-reset, no time limit
+    before ``max_frames``, early termination on (it defines failure)."""
+    return dataclasses.replace(
+        base,
+        sim=dataclasses.replace(base.sim, world_count=env_count),
+        randomization=RandomizationConfig(seed=base.randomization.seed),
+        obs=dataclasses.replace(base.obs, noise_level=noise_level),
+        termination=dataclasses.replace(base.termination, early_termination=True, max_episode_steps=max_frames + 1),
+        auto_reset=False,
+    )
+
+
+def reference_replay_policy(env) -> Policy:
+    """The no-learning baseline: PD targets set to the next reference frame's joint positions."""
+    import torch
+
+    actuated = torch.as_tensor(robot.actuated_indices(), device=env.action.device)
+    default = torch.as_tensor([robot.DEFAULT_JOINT_POS.get(j, 0.0) for j in robot.ACTUATED_JOINT_NAMES],
+                              device=env.action.device)
+    scale = torch.as_tensor([robot.ACTION_SCALE[j] * env.config.action.scale_multiplier
+                             for j in robot.ACTUATED_JOINT_NAMES], device=env.action.device)
+    import warp as wp
+
+    ref_joint_pos = wp.to_torch(env.reference.ref_joint_pos)
+
+    def policy(obs: dict):
+        return (ref_joint_pos[:, 1, actuated] - default) / scale
+
+    return policy
+
+
+def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | None = None) -> list[ClipMetrics]:
+    """Play every clip of ``clip_indices`` (library indices) once from its start and measure it.
+
+    Args:
+        env: A :class:`unitracker.env.TrackingEnv` built with :func:`evaluation_config`.
+        clip_indices: Clips of ``env.library`` to play.
+        policy: Observation dict -> actions.
+        on_step: Called after reset and after every step with ``(env, batch_clip_indices)`` (e.g. a USD recorder).
+
+    Returns:
+        One :class:`ClipMetrics` per clip, in the order given.
+    """
+    import torch
+
+    if env.config.auto_reset:
+        raise ValueError("evaluate with auto_reset off (see evaluation_config)")
+    library = env.library
+    keypoints = list(env.sim.layout.keypoint_body_indices)
+    actuated = robot.actuated_indices()
+    frame_counts = library.clip_frame_count.numpy()
+    fps = library.clip_fps.numpy()
+    results: dict[int, ClipMetrics] = {}
+    views = env.sim.torch_views()
+    for start in range(0, len(clip_indices), env.env_count):
+        batch = clip_indices[start:start + env.env_count]
+        envs = np.arange(len(batch))
+        env.reset_envs(envs, clip_ids=batch)
+        records = {k: [] for k in ("body", "ref_body", "joint_vel", "ref_joint_vel")}
+        failed = np.zeros(len(batch), dtype=bool)
+        ended_at = np.full(len(batch), -1)
+        horizon = int(max(frame_counts[c] for c in batch))
+
+        def record():
+            records["body"].append(env.robot.body_pos_w.numpy()[envs][:, keypoints].copy())
+            records["ref_body"].append(env.reference.ref_body_pos_w.numpy()[envs, 0][:, keypoints].copy())
+            records["joint_vel"].append(views.hinge_vel.numpy()[envs].copy())
+            records["ref_joint_vel"].append(env.reference.ref_joint_vel.numpy()[envs, 0][:, actuated].copy())
+
+        record()
+        if on_step is not None:
+            on_step(env, batch)
+        with torch.no_grad():
+            for step in range(1, horizon):
+                env.step(policy(env.obs))
+                record()
+                if on_step is not None:
+                    on_step(env, batch)
+                reasons = env.done_reason.numpy()[envs]
+                newly = (ended_at < 0) & (reasons != 0)
+                failed |= newly & ((reasons & int(DoneReason.FALL | DoneReason.TRACKING | DoneReason.NONFINITE |
+                                                  DoneReason.OVERFLOW)) != 0)
+                ended_at[newly] = step
+                if np.all(ended_at >= 0):
+                    break
+        stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # [env, frame, ...]
+        for i, clip in enumerate(batch):
+            frames = int(ended_at[i] + 1) if ended_at[i] >= 0 else horizon
+            frames = min(frames, int(frame_counts[clip]))
+            results[clip] = evaluate_clip(
+                library.clip_names[clip], body_pos_w=stacked["body"][i, :frames],
+                ref_body_pos_w=stacked["ref_body"][i, :frames], joint_vel=stacked["joint_vel"][i, :frames],
+                ref_joint_vel=stacked["ref_joint_vel"][i, :frames], fps=float(fps[clip]),
+                frame_count=int(frame_counts[clip]), failed=bool(failed[i]))
+    return [results[c] for c in clip_indices]
