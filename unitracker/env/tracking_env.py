@@ -324,6 +324,7 @@ class TrackingEnv:
             dr_k.draw_dynamics(r, self.config.action.max_delay_steps, self._nominal, self.sim.model, mask,
                                self._draw_count, self._action_delay, self._privileged, self._gain_scale)
             flags |= newton.ModelFlags.JOINT_DOF_FORCE_PROPERTIES
+        dr_k.advance_draws(mask, self._draw_count)
         self.sim.solver.notify_model_changed(flags)
         self._pending_randomization.zero_()
 

@@ -17,7 +17,7 @@ import warp as wp
 
 from unitracker.kernels.math import rng_state
 
-__all__ = ["PRIVILEGED_COUNT", "draw_asset", "draw_dynamics", "perturb"]
+__all__ = ["PRIVILEGED_COUNT", "advance_draws", "draw_asset", "draw_dynamics", "perturb"]
 
 PRIVILEGED_COUNT = 8
 _ASSET_PURPOSE = 0xA55E
@@ -30,8 +30,8 @@ _NOISE_PURPOSE = 0x7A0C
 
 
 @wp.func
-def _uniform(state: wp.uint32, low: float, high: float):
-    return low + (high - low) * wp.randf(state)
+def _lerp(low: float, high: float, u: float):
+    return low + (high - low) * u
 
 
 @wp.kernel
@@ -65,7 +65,7 @@ def _draw_asset(
         return
     n = draw_count_in[env]
     rng = rng_state(seed, env, n, _ASSET_PURPOSE + b)
-    s = _uniform(rng, mass_scale_range[0], mass_scale_range[1])
+    s = _lerp(mass_scale_range[0], mass_scale_range[1], wp.randf(rng))
     mass = base_mass[env, b] * s
     inertia = base_inertia[env, b] * s
     body_mass_out[env, b] = mass
@@ -76,9 +76,9 @@ def _draw_asset(
     com = base_com[env, b]
     if b == torso_index:
         crng = rng_state(seed, env, n, _COM_PURPOSE)
-        offset = wp.vec3(_uniform(crng, com_offset_range[0], com_offset_range[1]),
-                         _uniform(crng, com_offset_range[0], com_offset_range[1]),
-                         _uniform(crng, com_offset_range[0], com_offset_range[1]))
+        offset = wp.vec3(_lerp(com_offset_range[0], com_offset_range[1], wp.randf(crng)),
+                         _lerp(com_offset_range[0], com_offset_range[1], wp.randf(crng)),
+                         _lerp(com_offset_range[0], com_offset_range[1], wp.randf(crng)))
         com = com + offset
         privileged_out[env, 2] = offset[0]
         privileged_out[env, 3] = offset[1]
@@ -86,7 +86,7 @@ def _draw_asset(
     body_com_out[env, b] = com
     if b == 0:
         frng = rng_state(seed, env, n, _FRICTION_PURPOSE)
-        mu = _uniform(frng, friction_range[0], friction_range[1])
+        mu = _lerp(friction_range[0], friction_range[1], wp.randf(frng))
         start = shape_world_start[env]
         for k in range(shape_count):
             shape_mu_out[start + k] = mu
@@ -100,7 +100,6 @@ def _mean_mass_scale(
     mass_scale_in: wp.array2d[float],
     # Out:
     privileged_out: wp.array2d[float],
-    draw_count_out: wp.array[wp.int32],
 ):
     env = wp.tid()
     if not env_mask_in[env]:
@@ -109,7 +108,6 @@ def _mean_mass_scale(
     for b in range(mass_scale_in.shape[1]):
         total += mass_scale_in[env, b]
     privileged_out[env, 1] = total / float(mass_scale_in.shape[1])
-    draw_count_out[env] = draw_count_out[env] + 1
 
 
 def draw_asset(config, torso_index: int, shape_count: int, nominal: dict, model, env_mask: wp.array,
@@ -122,7 +120,7 @@ def draw_asset(config, torso_index: int, shape_count: int, nominal: dict, model,
         shape_count: Robot shapes per world (all of them get the drawn friction).
         nominal: Nominal per-world ``body_mass`` [E, 30], ``body_inertia`` [E, 30] and ``body_com`` [E, 30].
         model: The Newton model (its flat arrays are written in place).
-        env_mask: Envs to draw for, [E]; draw_count: per-env draw counter, [E] (advanced here).
+        env_mask: Envs to draw for, [E]; draw_count: per-env draw counter, [E] (read; see :func:`advance_draws`).
         privileged: Out: per-env summary [E, 8]; mass_scale: Out: per-link mass scale [E, 30].
     """
     env_count, body_count = nominal["body_mass"].shape
@@ -137,7 +135,7 @@ def draw_asset(config, torso_index: int, shape_count: int, nominal: dict, model,
                  model.body_com.reshape(shape2), privileged, mass_scale],
         device=model.device,
     )
-    wp.launch(_mean_mass_scale, dim=env_count, inputs=[env_mask, mass_scale], outputs=[privileged, draw_count],
+    wp.launch(_mean_mass_scale, dim=env_count, inputs=[env_mask, mass_scale], outputs=[privileged],
               device=model.device)
 
 
@@ -171,9 +169,9 @@ def _draw_dynamics(
     kp, kd, effort = float(1.0), float(1.0), float(1.0)
     if randomize_gains:
         rng = rng_state(seed, env, n, _GAIN_PURPOSE + j)
-        kp = _uniform(rng, gain_scale_range[0], gain_scale_range[1])
-        kd = _uniform(rng, gain_scale_range[0], gain_scale_range[1])
-        effort = _uniform(rng, effort_scale_range[0], effort_scale_range[1])
+        kp = _lerp(gain_scale_range[0], gain_scale_range[1], wp.randf(rng))
+        kd = _lerp(gain_scale_range[0], gain_scale_range[1], wp.randf(rng))
+        effort = _lerp(effort_scale_range[0], effort_scale_range[1], wp.randf(rng))
     joint_ke_out[env, dof] = base_ke[env, dof] * kp
     joint_kd_out[env, dof] = base_kd[env, dof] * kd
     joint_effort_out[env, dof] = base_effort[env, dof] * effort
@@ -214,7 +212,7 @@ def draw_dynamics(config, max_delay: int, nominal: dict, model, env_mask: wp.arr
     """Draw per-joint kp, kd and torque-limit scales and the per-env action delay for the envs of ``env_mask``.
 
     Gains are drawn when ``config.dynamics``, the delay when ``config.delay``; otherwise nominal values are
-    restored. ``draw_count`` is read, not advanced (:func:`draw_asset` advances it when both run).
+    restored. ``draw_count`` is read, not advanced (see :func:`advance_draws`).
     """
     env_count, joint_count = gain_scale.shape[0], gain_scale.shape[1]
     dof_shape = (env_count, -1)
@@ -229,6 +227,23 @@ def draw_dynamics(config, max_delay: int, nominal: dict, model, env_mask: wp.arr
     )
     wp.launch(_gain_summary, dim=env_count, inputs=[env_mask, gain_scale, action_delay], outputs=[privileged],
               device=model.device)
+
+
+@wp.kernel
+def _advance_draws(
+    # In:
+    env_mask_in: wp.array[wp.bool],
+    # Out:
+    draw_count_out: wp.array[wp.int32],
+):
+    env = wp.tid()
+    if env_mask_in[env]:
+        draw_count_out[env] = draw_count_out[env] + 1
+
+
+def advance_draws(env_mask: wp.array, draw_count: wp.array) -> None:
+    """Count one randomisation draw for the envs of ``env_mask``, so their next draw uses fresh keys."""
+    wp.launch(_advance_draws, dim=env_mask.shape[0], inputs=[env_mask], outputs=[draw_count], device=env_mask.device)
 
 
 @wp.kernel

@@ -1,0 +1,411 @@
+"""Teacher, critic and student observations and the proprio history against NumPy oracles, and their invariance.
+
+The oracles follow the module docstring of :mod:`unitracker.kernels.observations` term by term; the invariance
+tests turn the whole scene about world z and move it in x and y, which no observation may notice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from oracle import (
+    ACTUATED_COUNT,
+    BODY_COUNT,
+    gravity_projected,
+    quat_conjugate,
+    quat_multiply,
+    quat_rotate_inv,
+    random_scene,
+    rotate_scene_about_z,
+    rotation_6d,
+)
+from unitracker.kernels.observations import (
+    CRITIC_EXTRA_COUNT,
+    PROPRIO_COUNT,
+    ObsLayout,
+    critic_observations,
+    push_history,
+    student_observations,
+    teacher_observations,
+    zero_invalid_rows,
+)
+from unitracker.kernels.reference import ReferenceBuffers, ReferenceConfig
+from unitracker.kernels.state import RobotState
+
+TOLERANCE = 1e-5
+ENV_COUNT = 6
+FUTURE_COUNT = 3
+HISTORY_LENGTH = 4
+PRIVILEGED_COUNT = 8
+SEED = 11
+NOISE_SCALE = (0.02, 0.3, 0.4, 0.1, 0.0)  # per proprio group: joint pos, joint vel, root ang vel, gravity, action
+PROPRIO_GROUPS = ((0, 23), (23, 46), (46, 49), (49, 52), (52, 75))
+SENTINEL = 7.0
+LAYOUT = ObsLayout(BODY_COUNT, ACTUATED_COUNT, HISTORY_LENGTH, FUTURE_COUNT)
+
+
+def _f32(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float32)
+
+
+class _Scene:
+    """Warp buffers (RobotState, ReferenceBuffers, joints) holding one NumPy scene."""
+
+    def __init__(self, scene: dict, device, rng: np.random.Generator):
+        self.np = scene
+        e = scene["body_pos"].shape[0]
+        self.device = device
+        self.robot = RobotState(e, BODY_COUNT, device)
+        for name in ("body_pos", "body_quat", "body_lin_vel", "body_ang_vel"):
+            getattr(self.robot, f"{name}_w").assign(_f32(scene[name]))
+        self.reference = ReferenceBuffers(e, config=ReferenceConfig(future_count=FUTURE_COUNT), device=device)
+        for name in ("body_pos", "body_quat", "body_lin_vel", "body_ang_vel"):
+            getattr(self.reference, f"ref_{name}_w").assign(_f32(scene[f"ref_{name}"]))
+        self.reference.ref_joint_pos.assign(_f32(scene["ref_joint_pos"]))
+        self.reference.ref_joint_vel.assign(_f32(scene["ref_joint_vel"]))
+        self.joint_q = wp.array(_f32(scene["joint_q"]), device=device)
+        self.joint_qd = wp.array(_f32(scene["joint_qd"]), device=device)
+        self.last_action = wp.array(_f32(scene["last_action"]), device=device)
+        self.feet_force = wp.array(_f32(scene["feet_force"]), dtype=wp.vec3, device=device)
+        self.default_pos = rng.uniform(-0.5, 0.5, ACTUATED_COUNT)
+        self.actuated_index = np.sort(rng.choice(29, ACTUATED_COUNT, replace=False))
+        self.wp_default_pos = wp.array(_f32(self.default_pos), device=device)
+        self.wp_actuated_index = wp.array(self.actuated_index.astype(np.int32), device=device)
+        self.privileged = rng.normal(size=(e, PRIVILEGED_COUNT))
+        self.time_left = np.resize([-0.5, 0.0, 0.3, 0.999, 1.0, 2.5], e)
+        self.wp_privileged = wp.array(_f32(self.privileged), device=device)
+        self.wp_time_left = wp.array(_f32(self.time_left), device=device)
+
+    def mask(self, values=None) -> wp.array:
+        values = np.ones(self.np["body_pos"].shape[0], dtype=bool) if values is None else values
+        return wp.array(np.asarray(values, dtype=bool), dtype=wp.bool, device=self.device)
+
+    def teacher(self, mask=None, fill: float = 0.0) -> wp.array:
+        obs = wp.full((self.robot.finite.shape[0], LAYOUT.teacher_size), fill, dtype=float, device=self.device)
+        teacher_observations(self.wp_default_pos, self.wp_actuated_index, self.mask(mask), self.robot, self.joint_q,
+                             self.joint_qd, self.last_action, self.reference, obs)
+        return obs
+
+    def critic(self, teacher: wp.array, mask=None, fill: float = 0.0) -> wp.array:
+        obs = wp.full((teacher.shape[0], LAYOUT.critic_size), fill, dtype=float, device=self.device)
+        critic_observations(self.mask(mask), teacher, self.robot, self.feet_force, self.wp_privileged,
+                            self.wp_time_left, obs)
+        return obs
+
+    def history(self) -> tuple[wp.array, wp.array]:
+        e = self.robot.finite.shape[0]
+        return (wp.zeros((e, HISTORY_LENGTH, PROPRIO_COUNT), dtype=float, device=self.device),
+                wp.zeros(e, dtype=wp.int32, device=self.device))
+
+    def push(self, history, head, reset, *, noise=(0.0,) * 5, step: int = 0, mask=None) -> None:
+        push_history(self.wp_default_pos, wp.array(_f32(noise), device=self.device), SEED, self.mask(mask),
+                     self.mask(reset), wp.array([step], dtype=wp.int32, device=self.device), self.robot,
+                     self.joint_q, self.joint_qd, self.last_action, history, head)
+
+    def student(self, history, head) -> wp.array:
+        obs = wp.zeros((history.shape[0], LAYOUT.student_size), dtype=float, device=self.device)
+        student_observations(history, head, self.robot, self.reference, obs)
+        return obs
+
+
+# Oracles -----------------------------------------------------------------------------------------------------------
+
+
+def _teacher_oracle(s: _Scene) -> np.ndarray:
+    n = s.np
+    p, q, v, w = n["body_pos"], n["body_quat"], n["body_lin_vel"], n["body_ang_vel"]
+    p_root, q_root = p[:, :1], q[:, :1]
+    root_inv = np.broadcast_to(quat_conjugate(q_root), q.shape)
+    bodies = np.concatenate([
+        quat_rotate_inv(q_root, p - p_root), rotation_6d(quat_multiply(root_inv, q)),
+        quat_rotate_inv(q_root, v), quat_rotate_inv(q_root, w)], axis=-1)
+    hinge_q, hinge_qd = n["joint_q"][:, 7:], n["joint_qd"][:, 6:]
+    goal_p, goal_q = n["ref_body_pos"][:, 1], n["ref_body_quat"][:, 1]
+    goal = np.concatenate([
+        quat_rotate_inv(q_root, goal_p - p),
+        rotation_6d(quat_multiply(quat_conjugate(q), goal_q)),
+        quat_rotate_inv(q_root, n["ref_body_lin_vel"][:, 1] - v),
+        quat_rotate_inv(q_root, n["ref_body_ang_vel"][:, 1] - w),
+        quat_rotate_inv(q_root, goal_p - p_root),
+        rotation_6d(quat_multiply(root_inv, goal_q))], axis=-1)
+    goal_joints = n["ref_joint_pos"][:, 1][:, s.actuated_index] - hinge_q
+    e = p.shape[0]
+    return np.concatenate([p[:, 0, 2:3], bodies.reshape(e, -1), hinge_q - s.default_pos, hinge_qd,
+                           n["last_action"], goal.reshape(e, -1), goal_joints], axis=-1)
+
+
+def _critic_extras_oracle(s: _Scene) -> np.ndarray:
+    feet = quat_rotate_inv(s.np["body_quat"][:, :1], s.np["feet_force"]) / 100.0
+    return np.concatenate([feet.reshape(-1, 6), s.privileged, np.clip(s.time_left, 0.0, 1.0)[:, None]], axis=-1)
+
+
+def _proprio_oracle(s: _Scene) -> np.ndarray:
+    n = s.np
+    q_root = n["body_quat"][:, 0]
+    return np.concatenate([n["joint_q"][:, 7:] - s.default_pos, n["joint_qd"][:, 6:],
+                           quat_rotate_inv(q_root, n["body_ang_vel"][:, 0]), gravity_projected(q_root),
+                           n["last_action"]], axis=-1)
+
+
+def _future_oracle(s: _Scene) -> np.ndarray:
+    """Frames 1..K: root height, root rotation, velocities in the current root frame; bodies in the reference's."""
+    n = s.np
+    q_root = n["body_quat"][:, None, 0]
+    frames = slice(1, FUTURE_COUNT + 1)
+    ref_p, ref_q = n["ref_body_pos"][:, frames], n["ref_body_quat"][:, frames]
+    ref_root_p, ref_root_q = ref_p[:, :, :1], ref_q[:, :, :1]
+    root = np.concatenate([
+        ref_p[:, :, 0, 2:3],
+        rotation_6d(quat_multiply(np.broadcast_to(quat_conjugate(q_root), ref_q[:, :, 0].shape), ref_q[:, :, 0])),
+        quat_rotate_inv(q_root, n["ref_body_lin_vel"][:, frames, 0]),
+        quat_rotate_inv(q_root, n["ref_body_ang_vel"][:, frames, 0])], axis=-1)
+    bodies = quat_rotate_inv(ref_root_q, ref_p - ref_root_p).reshape(ref_p.shape[0], FUTURE_COUNT, -1)
+    return np.concatenate([root, bodies], axis=-1).reshape(ref_p.shape[0], -1)
+
+
+@pytest.fixture
+def scene(device) -> _Scene:
+    rng = np.random.default_rng(5)
+    return _Scene(random_scene(rng, ENV_COUNT, FUTURE_COUNT), device, rng)
+
+
+# Layout ------------------------------------------------------------------------------------------------------------
+
+
+def test_layout_sizes_match_the_documented_blocks():
+    """Count the documented blocks: 1 + 15·30 + 3·23 + 24·30 + 23 teacher, + 15 critic, 75 proprio, 103 future."""
+    assert LAYOUT.teacher_size == 1 + 15 * 30 + 3 * 23 + 24 * 30 + 23
+    assert LAYOUT.critic_size == LAYOUT.teacher_size + 6 + PRIVILEGED_COUNT + 1
+    assert CRITIC_EXTRA_COUNT == 6 + PRIVILEGED_COUNT + 1
+    assert LAYOUT.proprio_size == PROPRIO_COUNT == 23 + 23 + 3 + 3 + 23
+    assert LAYOUT.future_frame_size == 1 + 6 + 3 + 3 + 3 * 30
+    assert LAYOUT.student_size == HISTORY_LENGTH * 75 + FUTURE_COUNT * LAYOUT.future_frame_size
+
+
+# Teacher and critic ------------------------------------------------------------------------------------------------
+
+
+_TEACHER_BLOCKS = {  # name: (start, stop) in the teacher vector
+    "root_height": (0, 1),
+    "bodies": (1, 1 + 15 * 30),
+    "joint_pos": (451, 474),
+    "joint_vel": (474, 497),
+    "last_action": (497, 520),
+    "goal_bodies": (520, 520 + 24 * 30),
+    "goal_joints": (1240, 1263),
+}
+
+
+@pytest.mark.parametrize("block", list(_TEACHER_BLOCKS))
+def test_teacher_block_matches_oracle(scene, block):
+    """Match every block of the teacher layout (root frame, 6-D rotations, goal frame 1, joint map) to the oracle."""
+    start, stop = _TEACHER_BLOCKS[block]
+    got = scene.teacher().numpy()
+    want = _teacher_oracle(scene)
+    assert want.shape == got.shape
+    np.testing.assert_allclose(got[:, start:stop], want[:, start:stop], atol=TOLERANCE, rtol=0, err_msg=block)
+
+
+def test_teacher_goal_reads_frame_one(scene):
+    """Change reference frames 0 and 2: the goal part stays; change frame 1: it moves."""
+    before = scene.teacher().numpy()
+    for frame in (0, 2):
+        scene.np["ref_body_pos"][:, frame] += 1.0
+        scene.np["ref_joint_pos"][:, frame] += 1.0
+    scene.reference.ref_body_pos_w.assign(_f32(scene.np["ref_body_pos"]))
+    scene.reference.ref_joint_pos.assign(_f32(scene.np["ref_joint_pos"]))
+    np.testing.assert_array_equal(scene.teacher().numpy(), before)
+    scene.np["ref_body_pos"][:, 1] += 1.0
+    scene.reference.ref_body_pos_w.assign(_f32(scene.np["ref_body_pos"]))
+    assert not np.allclose(scene.teacher().numpy()[:, 520:1240], before[:, 520:1240])
+
+
+def test_teacher_writes_only_masked_envs(scene):
+    """Leave the rows of envs outside the mask untouched."""
+    mask = np.array([True, False, True, False, False, True])
+    got = scene.teacher(mask, fill=SENTINEL).numpy()
+    np.testing.assert_array_equal(got[~mask], SENTINEL)
+    np.testing.assert_allclose(got[mask], _teacher_oracle(scene)[mask], atol=TOLERANCE, rtol=0)
+
+
+def test_critic_is_teacher_then_privileged_extras(scene):
+    """Copy the teacher, then feet forces in the root frame / 100 N, the privileged 8, and time left in [0, 1]."""
+    teacher = scene.teacher()
+    got = scene.critic(teacher).numpy()
+    np.testing.assert_array_equal(got[:, :LAYOUT.teacher_size], teacher.numpy())
+    np.testing.assert_allclose(got[:, LAYOUT.teacher_size:], _critic_extras_oracle(scene), atol=TOLERANCE, rtol=0)
+
+
+def test_critic_writes_only_masked_envs(scene):
+    """Leave the critic rows of envs outside the mask untouched."""
+    mask = np.array([False, True, True, False, True, False])
+    got = scene.critic(scene.teacher(), mask, fill=SENTINEL).numpy()
+    np.testing.assert_array_equal(got[~mask], SENTINEL)
+
+
+def test_critic_rejects_a_wrong_size(scene):
+    """Raise ValueError when the critic buffer does not hold teacher + 15 entries."""
+    teacher = scene.teacher()
+    obs = wp.zeros((ENV_COUNT, LAYOUT.critic_size - 1), dtype=float, device=scene.device)
+    with pytest.raises(ValueError):
+        critic_observations(scene.mask(), teacher, scene.robot, scene.feet_force, scene.wp_privileged,
+                            scene.wp_time_left, obs)
+
+
+def test_zero_invalid_rows(scene):
+    """Zero the rows of invalid envs and leave valid rows bitwise unchanged."""
+    teacher = scene.teacher()
+    before = teacher.numpy().copy()  # CPU numpy() is a view of the array
+    valid = np.array([True, False, True, True, False, True])
+    zero_invalid_rows(scene.mask(valid), teacher)
+    after = teacher.numpy()
+    np.testing.assert_array_equal(after[~valid], 0.0)
+    np.testing.assert_array_equal(after[valid], before[valid])
+
+
+# History -----------------------------------------------------------------------------------------------------------
+
+
+def test_reset_push_fills_every_slot(scene):
+    """A reset env gets this step's proprio (exact, noise off) in every slot, and the newest slot is 0."""
+    history, head = scene.history()
+    history.fill_(SENTINEL)
+    head.fill_(2)
+    scene.push(history, head, np.ones(ENV_COUNT, bool))
+    want = _proprio_oracle(scene)
+    got = history.numpy()
+    for slot in range(HISTORY_LENGTH):
+        np.testing.assert_allclose(got[:, slot], want, atol=TOLERANCE, rtol=0, err_msg=f"slot {slot}")
+    np.testing.assert_array_equal(head.numpy(), 0)
+
+
+def test_push_writes_the_next_slot_of_running_envs(scene):
+    """Envs not reset write only slot head + 1 (wrapping); reset envs refill all slots; other slots stay."""
+    history, head = scene.history()
+    history.fill_(SENTINEL)
+    start = np.array([0, 1, 3, 3, 2, 0], dtype=np.int32)
+    head.assign(start)
+    reset = np.array([False, False, False, True, False, True])
+    scene.push(history, head, reset)
+    want = _proprio_oracle(scene)
+    got = history.numpy()
+    new_head = np.where(reset, 0, (start + 1) % HISTORY_LENGTH)
+    np.testing.assert_array_equal(head.numpy(), new_head)
+    for e in range(ENV_COUNT):
+        for slot in range(HISTORY_LENGTH):
+            if reset[e] or slot == new_head[e]:
+                np.testing.assert_allclose(got[e, slot], want[e], atol=TOLERANCE, rtol=0)
+            else:
+                np.testing.assert_array_equal(got[e, slot], SENTINEL)
+
+
+def test_push_leaves_envs_outside_the_mask(scene):
+    """Envs outside ``env_mask`` keep their history and head bitwise, reset flag or not."""
+    history, head = scene.history()
+    history.fill_(SENTINEL)
+    head.assign(np.array([1, 3, 3, 0, 1, 2], dtype=np.int32))
+    mask = np.array([True, False, True, False, True, False])
+    reset = np.array([False, True, True, False, False, False])
+    scene.push(history, head, reset, mask=mask)
+    np.testing.assert_array_equal(history.numpy()[~mask], SENTINEL)
+    np.testing.assert_array_equal(head.numpy()[~mask], [3, 0, 2])
+    np.testing.assert_array_equal(head.numpy()[mask], [2, 0, 2])
+    np.testing.assert_allclose(history.numpy()[2], np.tile(_proprio_oracle(scene)[2], (HISTORY_LENGTH, 1)),
+                               atol=TOLERANCE, rtol=0)
+
+
+def _noisy_push(scene, step: int) -> np.ndarray:
+    history, head = scene.history()
+    scene.push(history, head, np.ones(ENV_COUNT, bool), noise=NOISE_SCALE, step=step)
+    return history.numpy()
+
+
+def test_noise_stays_within_half_widths(scene):
+    """With noise on, each group's offset from the clean proprio is within its half-width; zero width is exact."""
+    noisy = _noisy_push(scene, step=3)[:, 0]
+    offset = noisy - _proprio_oracle(scene)
+    for (start, stop), width in zip(PROPRIO_GROUPS, NOISE_SCALE):
+        group = offset[:, start:stop]
+        assert np.all(np.abs(group) <= width + TOLERANCE), (start, width)
+        if width == 0.0:
+            np.testing.assert_allclose(group, 0.0, atol=TOLERANCE)
+        else:
+            assert np.abs(group).max() > 0.1 * width, (start, width)  # noise is applied at all
+
+
+def test_noise_differs_per_entry_and_step_and_repeats_per_key(scene):
+    """Draw fresh noise for every entry and every step; the same (seed, env, step) key gives the same values."""
+    first = _noisy_push(scene, step=3)
+    offset = first[:, 0] - _proprio_oracle(scene)
+    assert len(np.unique(np.round(offset[:, :23], 7))) > 23  # not one offset shared by the entries
+    for slot in range(1, HISTORY_LENGTH):  # a reset env's slots hold one and the same noisy step
+        np.testing.assert_array_equal(first[:, slot], first[:, 0])
+    np.testing.assert_array_equal(_noisy_push(scene, step=3), first)
+    assert not np.allclose(_noisy_push(scene, step=4)[:, 0, :52], first[:, 0, :52])
+
+
+# Student -----------------------------------------------------------------------------------------------------------
+
+
+def test_student_history_is_oldest_first(scene):
+    """After H + 2 pushes with step-coded actions, the history block holds the last H steps, oldest first."""
+    history, head = scene.history()
+    pushes = HISTORY_LENGTH + 2
+    for k in range(pushes):
+        scene.np["last_action"][:] = 100.0 * k + np.arange(ACTUATED_COUNT)
+        scene.last_action.assign(_f32(scene.np["last_action"]))
+        scene.push(history, head, np.full(ENV_COUNT, k == 0))
+    obs = scene.student(history, head).numpy()
+    block = obs[:, :HISTORY_LENGTH * PROPRIO_COUNT].reshape(ENV_COUNT, HISTORY_LENGTH, PROPRIO_COUNT)
+    steps = np.arange(pushes - HISTORY_LENGTH, pushes)
+    want = 100.0 * steps[:, None] + np.arange(ACTUATED_COUNT)
+    np.testing.assert_allclose(block[:, :, 52:], np.broadcast_to(want, block[:, :, 52:].shape), atol=TOLERANCE)
+    np.testing.assert_allclose(block[:, -1, :52], _proprio_oracle(scene)[:, :52], atol=TOLERANCE, rtol=0)
+
+
+def test_student_future_frames_match_oracle(scene):
+    """Frames 1..K: height, root 6-D rotation and velocities in the current root frame, bodies in the reference's."""
+    history, head = scene.history()
+    scene.push(history, head, np.ones(ENV_COUNT, bool))
+    obs = scene.student(history, head).numpy()
+    assert obs.shape == (ENV_COUNT, LAYOUT.student_size)
+    np.testing.assert_allclose(obs[:, HISTORY_LENGTH * PROPRIO_COUNT:], _future_oracle(scene), atol=TOLERANCE,
+                               rtol=0)
+
+
+# Invariance --------------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def turned(scene, device) -> _Scene:
+    rng = np.random.default_rng(6)
+    other = _Scene(rotate_scene_about_z(scene.np, rng.uniform(-np.pi, np.pi), tuple(rng.uniform(-3.0, 3.0, 2))),
+                   device, np.random.default_rng(0))
+    for name in ("default_pos", "actuated_index", "wp_default_pos", "wp_actuated_index", "privileged",
+                 "wp_privileged", "time_left", "wp_time_left"):
+        setattr(other, name, getattr(scene, name))
+    return other
+
+
+def test_teacher_is_invariant_to_turning_and_moving_the_scene(scene, turned):
+    """Turn every body and reference frame about world z and shift them in x, y: the teacher obs stays."""
+    assert not np.allclose(turned.np["body_pos"], scene.np["body_pos"])
+    np.testing.assert_allclose(turned.teacher().numpy(), scene.teacher().numpy(), atol=TOLERANCE, rtol=0)
+
+
+def test_critic_is_invariant_to_turning_and_moving_the_scene(scene, turned):
+    """The critic's teacher part and its root-frame feet forces stay when the scene (forces included) turns."""
+    a, b = scene.critic(scene.teacher()).numpy(), turned.critic(turned.teacher()).numpy()
+    np.testing.assert_allclose(b, a, atol=TOLERANCE, rtol=0)
+
+
+def test_student_is_invariant_to_turning_and_moving_the_scene(scene, turned):
+    """The student obs (history from the turned robot, future frames from the turned reference) stays."""
+    observations = []
+    for s in (scene, turned):
+        history, head = s.history()
+        s.push(history, head, np.ones(ENV_COUNT, bool))
+        observations.append(s.student(history, head).numpy())
+    np.testing.assert_allclose(observations[1], observations[0], atol=TOLERANCE, rtol=0)
