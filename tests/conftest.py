@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
 DEVICE = "cpu"
+
+# Learner tests train small networks on the CPU, where denormal floats (Adam's second moments) run ~50x slower.
+torch.set_flush_denormal(True)
 
 
 @pytest.fixture(scope="session")

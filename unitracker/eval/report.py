@@ -1,0 +1,74 @@
+"""Evaluation reports: the per-clip CSV, the summary JSON and a PNG of success and error per motion family."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+from unitracker.eval.metrics import ClipMetrics, summarize
+
+__all__ = ["summary_line", "write_report"]
+
+
+def summary_line(metrics: list[ClipMetrics]) -> dict:
+    """``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips"}`` over all clips (NaN as None)."""
+    out = summarize(metrics).to_dict()
+    out["clips"] = len(metrics)
+    return out
+
+
+def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, str], *, title: str) -> list[Path]:
+    """Write ``clips.csv``, ``summary.json`` and ``summary.png`` under ``out_dir``.
+
+    Args:
+        metrics: One entry per evaluated clip.
+        families: Motion family of each clip name (the CSV column and the plot's groups).
+        title: Plot title (e.g. the policy and split).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path = out_dir / "clips.csv"
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["clip", "family", "frame_count", "frames_tracked", "success", "mpkpe_mm", "vel_dist",
+                         "acc_dist"])
+        for m in metrics:
+            writer.writerow([m.name, families.get(m.name, ""), m.frame_count, m.frames_tracked, int(m.success),
+                             f"{m.mpkpe_mm:.3f}", f"{m.vel_dist:.5f}", f"{m.acc_dist:.5f}"])
+    by_family = defaultdict(list)
+    for m in metrics:
+        by_family[families.get(m.name, "other")].append(m)
+    summary = {
+        "all": summary_line(metrics),
+        "successful": {k: v for k, v in summarize(metrics, successful_only=True).to_dict().items() if k != "clips"},
+        "families": {family: summary_line(ms) for family, ms in sorted(by_family.items())},
+    }
+    json_path = out_dir / "summary.json"
+    json_path.write_text(json.dumps(summary, indent=1, allow_nan=False))
+    png_path = out_dir / "summary.png"
+    _plot(png_path, summary["families"], title)
+    return [csv_path, json_path, png_path]
+
+
+def _plot(path: Path, families: dict[str, dict], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(families)
+    rate = [100.0 * (families[n]["success_rate"] or 0.0) for n in names]
+    error = [families[n]["mpkpe_mm"] if families[n]["mpkpe_mm"] is not None else math.nan for n in names]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(max(6.0, 0.6 * len(names)), 6.0), sharex=True)
+    top.bar(names, rate, color="tab:green")
+    top.set_ylabel("success rate [%]")
+    top.set_ylim(0, 100)
+    top.set_title(title)
+    bottom.bar(names, error, color="tab:blue")
+    bottom.set_ylabel("MPKPE [mm]")
+    bottom.tick_params(axis="x", rotation=60)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,232 @@
+"""Quality gates of a motion clip, measured on the G1 MJCF: ground penetration, stance slip, balance, joint
+limits and speeds, self-collision, length.
+
+The gates read only the clip (no plan): a foot is *in contact* in a frame when its lowest sole point is within
+:attr:`GateLimits.contact_height` of the ground, and the support polygon of a frame is the convex hull of the
+sole capsule end points of the feet in contact. Self-collision is MuJoCo's collision detection between the
+model's collision geoms, which already skips parent–child pairs and the pairs the MJCF excludes (the model has
+no floor, so every contact it reports is the robot touching itself).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from unitracker import robot
+from unitracker.motion.clip import MotionClip
+from unitracker.motion.generator.geometry import RobotGeometry, robot_geometry
+
+__all__ = ["GateLimits", "GateReport", "convex_hull", "gate_report", "support_margin"]
+
+
+@dataclass(frozen=True)
+class GateLimits:
+    """Thresholds a generated clip must meet."""
+
+    max_penetration: float = 0.01
+    """Deepest any collision geom may reach below the ground plane z = 0 [m]."""
+    max_slip: float = 0.002
+    """Largest horizontal motion of a sole point of a foot in contact, between consecutive frames [m/frame]."""
+    min_com_margin: float = 0.01
+    """Smallest distance [m] of the centre-of-mass ground projection inside the support polygon. It applies to
+    every family: all of them are planned quasi-statically (the weight moves before a foot lifts)."""
+    min_joint_limit_margin: float = 0.01
+    """Smallest distance [rad] of any joint from its MJCF limits."""
+    max_joint_speed_ratio: float = 0.8
+    """Largest joint speed as a fraction of its motor's velocity limit."""
+    max_joint_acceleration: float = 250.0
+    """Largest joint acceleration [rad/s²] (second differences): above the planned motions, at the jump of a
+    joint by 0.1 rad in one frame (which an IK that loses its solution would make)."""
+    min_frame_count: int = 10
+    """Fewest frames a clip may have (the paper's filter)."""
+    contact_height: float = 0.005
+    """A foot whose lowest sole point is below this height [m] counts as in contact."""
+
+
+@dataclass(frozen=True)
+class GateReport:
+    """What the gates measured on one clip."""
+
+    frame_count: int
+    """Frames of the clip."""
+    max_penetration: float
+    """Deepest point of any collision geom below the ground [m] (0 if none goes below)."""
+    max_foot_penetration: float
+    """Deepest sole point below the ground [m] (0 if none goes below)."""
+    max_slip: float
+    """Largest per-frame horizontal motion of a sole point of a foot in contact [m]."""
+    min_com_margin: float
+    """Smallest signed distance [m] of the CoM ground projection inside the support polygon (negative: outside;
+    ``-inf`` if some frame has no foot in contact)."""
+    min_joint_limit_margin: float
+    """Smallest distance [rad] of any joint from its limits (negative: beyond a limit)."""
+    max_joint_speed_ratio: float
+    """Largest joint speed over its motor's velocity limit."""
+    max_joint_acceleration: float
+    """Largest joint acceleration [rad/s²], from second differences of the joint positions."""
+    self_collision_frame_count: int
+    """Frames in which two collision geoms of the robot touch."""
+    self_collision_pairs: tuple[str, ...]
+    """Names ``"geom1|geom2"`` of the touching pairs, sorted."""
+    contact_frame_fraction: tuple[float, float]
+    """Fraction of frames in which each foot (left, right) is in contact."""
+
+    def violations(self, limits: GateLimits = GateLimits()) -> tuple[str, ...]:
+        """One line per gate the clip fails (empty when it passes them all)."""
+        out = []
+        mm = 1e3  # reported in millimetres
+        if self.frame_count < limits.min_frame_count:
+            out.append(f"{self.frame_count} frames < {limits.min_frame_count}")
+        if self.max_penetration >= limits.max_penetration:
+            out.append(f"ground penetration {self.max_penetration * mm:.1f} mm >= {limits.max_penetration * mm:.1f} mm")
+        if self.max_slip >= limits.max_slip:
+            out.append(f"stance slip {self.max_slip * mm:.2f} mm/frame >= {limits.max_slip * mm:.2f} mm/frame")
+        if self.min_com_margin < limits.min_com_margin:
+            out.append(f"CoM margin {self.min_com_margin * mm:.1f} mm < {limits.min_com_margin * mm:.1f} mm")
+        if self.min_joint_limit_margin < limits.min_joint_limit_margin:
+            out.append(f"joint limit margin {self.min_joint_limit_margin:.3f} rad "
+                       f"< {limits.min_joint_limit_margin} rad")
+        if self.max_joint_speed_ratio > limits.max_joint_speed_ratio:
+            out.append(f"joint speed {self.max_joint_speed_ratio:.2f} x limit > {limits.max_joint_speed_ratio}")
+        if self.max_joint_acceleration > limits.max_joint_acceleration:
+            out.append(f"joint acceleration {self.max_joint_acceleration:.0f} rad/s² "
+                       f"> {limits.max_joint_acceleration}")
+        if self.self_collision_frame_count:
+            out.append(f"self-collision in {self.self_collision_frame_count} frames: "
+                       f"{', '.join(self.self_collision_pairs)}")
+        return tuple(out)
+
+
+def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Counter-clockwise convex hull vertices of 2-D points (Andrew's monotone chain; plain Python, because the
+    gates call it once per frame on a dozen points)."""
+    pts = sorted(set(points))
+    if len(pts) < 3:
+        return pts
+    lower: list[tuple[float, float]] = []
+    for p in pts:
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 0.0:
+            lower.pop()
+        lower.append(p)
+    upper: list[tuple[float, float]] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 0.0:
+            upper.pop()
+        upper.append(p)
+    return lower[:-1] + upper[:-1]
+
+
+def _segment_distance(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    s = ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / max(dx * dx + dy * dy, 1e-18)
+    s = min(1.0, max(0.0, s))
+    return math.hypot(p[0] - a[0] - s * dx, p[1] - a[1] - s * dy)
+
+
+def support_margin(point: np.ndarray, support_points: np.ndarray) -> float:
+    """Signed distance [m] of a ground point, shape [2], inside the convex hull of ``support_points`` [N, 2]
+    (positive inside, negative outside; a support of fewer than three points has no inside)."""
+    p = (float(point[0]), float(point[1]))
+    hull = convex_hull([tuple(q) for q in np.asarray(support_points, dtype=np.float64).tolist()])
+    if len(hull) < 3:
+        return -_segment_distance(p, hull[0], hull[-1])
+    edges = list(zip(hull, hull[1:] + hull[:1]))
+    # Counter-clockwise hull: a point is inside when it is left of every edge.
+    inside = min(_cross(a, b, p) / math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in edges)
+    if inside >= 0.0:
+        return inside
+    return -min(_segment_distance(p, a, b) for a, b in edges)
+
+
+def _outline(points_b: np.ndarray) -> list[int]:
+    """Indices of the sole points, shape [P, 3] in the foot frame, on the outline of their ground projection."""
+    xy = [tuple(q) for q in points_b[:, :2].tolist()]
+    hull = set(convex_hull(xy))
+    return [i for i, q in enumerate(xy) if q in hull]
+
+
+def _lowest_geom_points(model, geoms: np.ndarray, geom_xpos: np.ndarray, geom_xmat: np.ndarray) -> np.ndarray:
+    """Lowest height [m] of each collision geom per frame, shape [T, G] (spheres and capsules)."""
+    import mujoco
+
+    radius = model.geom_size[geoms, 0]
+    half_length = np.where(model.geom_type[geoms] == int(mujoco.mjtGeom.mjGEOM_CAPSULE), model.geom_size[geoms, 1], 0.0)
+    unsupported = set(model.geom_type[geoms]) - {int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE)}
+    if unsupported:
+        raise ValueError(f"collision geom types {sorted(unsupported)} are not spheres or capsules")
+    axis_z = geom_xmat[..., 8]  # world z of each geom's local z axis (the capsule axis)
+    return geom_xpos[..., 2] - np.abs(axis_z) * half_length - radius
+
+
+def gate_report(clip: MotionClip, *, limits: GateLimits = GateLimits(),
+                geometry: RobotGeometry | None = None) -> GateReport:
+    """Measure every gate on ``clip`` (replaying its root pose and joints through MuJoCo's kinematics)."""
+    import mujoco
+
+    geometry = geometry or robot_geometry()
+    model, data = geometry.kinematics.model, geometry.kinematics.data
+    geoms = geometry.collision_geoms
+    frame_count = clip.frame_count
+    geom_xpos = np.empty((frame_count, len(geoms), 3))
+    geom_xmat = np.empty((frame_count, len(geoms), 9))
+    foot_pos = np.empty((frame_count, 2, 3))
+    foot_mat = np.empty((frame_count, 2, 3, 3))
+    com = np.empty((frame_count, 3))
+    collisions: set[str] = set()
+    collision_frames = 0
+    feet = list(geometry.foot_body_ids)
+    for t in range(frame_count):
+        geometry.kinematics.set_qpos(clip.root_pos_w[t], clip.root_quat_w[t], clip.joint_pos[t])
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_collision(model, data)
+        geom_xpos[t] = data.geom_xpos[geoms]
+        geom_xmat[t] = data.geom_xmat[geoms]
+        foot_pos[t] = data.xpos[feet]
+        foot_mat[t] = data.xmat[feet].reshape(2, 3, 3)
+        com[t] = data.subtree_com[geometry.pelvis_body_id]
+        if data.ncon:
+            collision_frames += 1
+            for c in data.contact[:data.ncon]:
+                collisions.add("|".join(sorted((model.geom(c.geom1).name, model.geom(c.geom2).name))))
+
+    lowest = _lowest_geom_points(model, geoms, geom_xpos, geom_xmat)
+    sole_w = foot_pos[:, :, None, :] + np.einsum("tfij,fpj->tfpi", foot_mat, geometry.sole_points_b)  # [T, 2, P, 3]
+    sole_low = sole_w[..., 2] - geometry.sole_radius  # [T, 2, P]
+    contact = sole_low.min(axis=2) < limits.contact_height  # [T, 2]
+
+    both = contact[1:] & contact[:-1]
+    slide = np.linalg.norm(sole_w[1:, ..., :2] - sole_w[:-1, ..., :2], axis=-1).max(axis=-1)  # [T-1, 2]
+    max_slip = float(slide[both].max()) if both.any() else 0.0
+
+    # The soles are flat, so the support polygon's corners are among the corners of each sole's own outline.
+    outline = [_outline(geometry.sole_points_b[f]) for f in range(2)]
+    margins = np.full(frame_count, -np.inf)
+    for t in range(frame_count):
+        if contact[t].any():
+            corners = np.concatenate([sole_w[t, f, outline[f], :2] for f in range(2) if contact[t, f]])
+            margins[t] = support_margin(com[t, :2], corners)
+
+    limits_q = geometry.kinematics.joint_limits
+    joint_margin = np.minimum(clip.joint_pos - limits_q[:, 0], limits_q[:, 1] - clip.joint_pos)
+    speed_limit = np.array([robot.joint_motor(n).velocity_limit for n in robot.JOINT_NAMES])
+    return GateReport(
+        frame_count=frame_count,
+        max_penetration=float(max(0.0, -lowest.min())),
+        max_foot_penetration=float(max(0.0, -sole_low.min())),
+        max_slip=max_slip,
+        min_com_margin=float(margins.min()),
+        min_joint_limit_margin=float(joint_margin.min()),
+        max_joint_speed_ratio=float((np.abs(clip.joint_vel) / speed_limit).max()),
+        max_joint_acceleration=float(np.abs(np.diff(clip.joint_pos, n=2, axis=0)).max() * clip.fps**2)
+        if frame_count > 2 else 0.0,
+        self_collision_frame_count=collision_frames,
+        self_collision_pairs=tuple(sorted(collisions)),
+        contact_frame_fraction=(float(contact[:, 0].mean()), float(contact[:, 1].mean())),
+    )

@@ -1,0 +1,231 @@
+"""Generating gated clips: draw, plan, solve, build, gate; retry deterministically; cache the default set."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import zipfile
+import zlib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from unitracker.motion.clip import MotionClip
+from unitracker.motion.fk import clip_from_joints
+from unitracker.motion.generator.families import FAMILIES, build_plan, family_spec
+from unitracker.motion.generator.gates import GateLimits, GateReport, gate_report
+from unitracker.motion.generator.geometry import robot_geometry
+from unitracker.motion.generator.ik import IKConfig, IKResult, solve_plan
+
+__all__ = ["GENERATOR_VERSION", "LICENCE", "GateFailure", "GeneratorConfig", "cache_root", "clip_name",
+           "generate_clip", "generate_clip_and_report", "generate_default_clips", "source_digest"]
+
+GENERATOR_VERSION = "1"
+"""Version of the generator's output. Bump it whenever a change alters any generated array: it keys the cache
+folder. Each cache file also records :func:`source_digest`, so that a file written by other code of the same
+version (an edit that forgot the bump) is regenerated rather than served."""
+
+LICENCE = "unitracker-generated (MIT)"
+"""Licence tag of every procedural clip."""
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """How clips are generated and gated."""
+
+    fps: float = 50.0
+    """Frame rate of the clips [Hz]."""
+    amplitude_scale: float = 1.0
+    """Factor on every amplitude the families draw (1 for the default set)."""
+    shrink: float = 0.85
+    """Factor on the amplitudes at each new attempt after a clip fails a gate."""
+    attempt_count: int = 6
+    """Attempts per clip (each with its own sub-seed and a smaller amplitude) before giving up."""
+    gates: GateLimits = field(default_factory=GateLimits)
+    """The quality gates every returned clip meets."""
+    ik: IKConfig = field(default_factory=IKConfig)
+    """Weights and limits of the plan IK."""
+
+
+class GateFailure(RuntimeError):
+    """No attempt at a clip met the gates (the generator never returns a clip that fails one)."""
+
+    def __init__(self, family: str, seed: int, failures: list[tuple[str, ...]]):
+        self.family, self.seed, self.failures = family, seed, failures
+        lines = "; ".join(f"attempt {i}: {', '.join(v)}" for i, v in enumerate(failures))
+        super().__init__(f"procedural clip {clip_name(family, seed)} failed its gates in every attempt: {lines}")
+
+
+def clip_name(family: str, seed: int) -> str:
+    """Dataset name of a procedural clip: ``proc/<family>/<seed:03d>``."""
+    return f"proc/{family}/{seed:03d}"
+
+
+def _rng(family: str, seed: int, attempt: int) -> np.random.Generator:
+    """The random stream of one attempt: a function of (family, seed, attempt) only, so that clips do not depend
+    on which others are generated or in what order (``crc32`` because Python's ``hash`` of a string changes
+    between runs)."""
+    return np.random.default_rng([zlib.crc32(family.encode()), int(seed), int(attempt)])
+
+
+def _generate(family: str, seed: int, config: GeneratorConfig) -> tuple[MotionClip, GateReport, int, IKResult]:
+    """The first attempt at ``(family, seed)`` that meets the gates, with its report, attempt and IK solution."""
+    family_spec(family)
+    geometry = robot_geometry()
+    failures: list[tuple[str, ...]] = []
+    for attempt in range(config.attempt_count):
+        scale = config.amplitude_scale * config.shrink**attempt
+        plan = build_plan(family, _rng(family, seed, attempt), scale, geometry, config.fps)
+        solved = solve_plan(plan, geometry, config.ik)
+        clip = _clip(family, seed, config.fps, solved.root_pos, solved.root_quat_xyzw, solved.joint_pos)
+        report = gate_report(clip, limits=config.gates, geometry=geometry)
+        violations = report.violations(config.gates)
+        if not violations:
+            return clip, report, attempt, solved
+        failures.append(violations)
+    raise GateFailure(family, seed, failures)
+
+
+def _clip(family: str, seed: int, fps: float, root_pos: np.ndarray, root_quat_xyzw: np.ndarray,
+          joint_pos: np.ndarray) -> MotionClip:
+    return clip_from_joints(clip_name(family, seed), fps, root_pos, root_quat_xyzw, joint_pos,
+                            source=f"procedural:{family}:seed={seed}", licence=LICENCE,
+                            kinematics=robot_geometry().kinematics)
+
+
+def generate_clip_and_report(family: str, seed: int, *,
+                             config: GeneratorConfig = GeneratorConfig()) -> tuple[MotionClip, GateReport, int]:
+    """The clip of ``(family, seed)``, its gate report and the attempt (0-based) that passed.
+
+    Raises:
+        KeyError: if ``family`` is not one of :data:`FAMILIES`.
+        GateFailure: if no attempt meets ``config.gates``.
+    """
+    return _generate(family, seed, config)[:3]
+
+
+def generate_clip(family: str, seed: int, *, config: GeneratorConfig = GeneratorConfig()) -> MotionClip:
+    """The clip of ``(family, seed)``: deterministic, and meeting every gate of ``config.gates``.
+
+    Raises:
+        KeyError: if ``family`` is not one of :data:`FAMILIES`.
+        GateFailure: if no attempt meets the gates.
+    """
+    return generate_clip_and_report(family, seed, config=config)[0]
+
+
+@lru_cache(maxsize=1)
+def source_digest() -> str:
+    """SHA-256 (hex, 16 digits) of everything a generated clip depends on: this package's sources, the clip and
+    FK modules, the robot tables, the G1 MJCF, and the MuJoCo version."""
+    import mujoco
+
+    import unitracker.motion.clip as clip_module
+    import unitracker.motion.fk as fk_module
+    import unitracker.robot as robot_module
+    from unitracker.asset import G1_MJCF_PATH
+
+    package = Path(__file__).resolve().parent
+    files = sorted(package.glob("*.py")) + [Path(m.__file__) for m in (clip_module, fk_module, robot_module)]
+    digest = hashlib.sha256(mujoco.__version__.encode())
+    for path in files + [G1_MJCF_PATH]:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def cache_root() -> Path:
+    """Folder of the cached default set: ``unitracker.fetch.cache_dir()/clips/procedural/<GENERATOR_VERSION>``."""
+    from unitracker.fetch import cache_dir
+
+    return cache_dir() / "clips" / "procedural" / GENERATOR_VERSION
+
+
+def _cache_path(family: str, seed: int) -> Path:
+    return cache_root() / family / f"{seed:03d}.npz"
+
+
+def _load_cached(family: str, seed: int, fps: float) -> MotionClip | None:
+    """The cached clip, rebuilt from its stored root pose and joints by the same FK as a fresh one (so the arrays
+    are identical), or ``None`` if there is no usable cache file."""
+    path = _cache_path(family, seed)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            if (str(f["version"]) != GENERATOR_VERSION or str(f["source_digest"]) != source_digest()
+                    or float(f["fps"]) != fps):
+                return None
+            root_pos, root_quat, joint_pos = f["root_pos"], f["root_quat_xyzw"], f["joint_pos"]
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None  # unreadable or partial: regenerate and overwrite it
+    return _clip(family, seed, fps, root_pos, root_quat, joint_pos)
+
+
+def _store(family: str, seed: int, fps: float, solved: IKResult) -> None:
+    """Write the IK solution a clip was built from, atomically (a temporary file renamed over the target)."""
+    path = _cache_path(family, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, version=np.array(GENERATOR_VERSION), source_digest=np.array(source_digest()),
+                     fps=np.array(fps), root_pos=solved.root_pos, root_quat_xyzw=solved.root_quat_xyzw,
+                     joint_pos=solved.joint_pos)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes files private; a cache is not
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult]:
+    clip, _, _, solved = _generate(*key, GeneratorConfig())
+    return clip, solved
+
+
+def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | None = None, cache: bool = True,
+                           workers: int = 1) -> list[MotionClip]:
+    """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family.
+
+    Args:
+        seed_count: Seeds per family.
+        families: Families to generate (default: all of :data:`FAMILIES`).
+        cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way).
+        workers: Processes generating the clips not in the cache (1 = in this process). They are started with
+            ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1 needs the usual
+            ``if __name__ == "__main__":`` guard.
+
+    Raises:
+        KeyError: if a family is unknown.
+        GateFailure: if a clip cannot meet the gates (never for the shipped families and seeds).
+    """
+    families = FAMILIES if families is None else tuple(families)
+    for family in families:
+        family_spec(family)
+    keys = [(family, seed) for family in families for seed in range(seed_count)]
+    fps = GeneratorConfig().fps
+    clips: dict[tuple[str, int], MotionClip] = {}
+    if cache:
+        for key in keys:
+            if (clip := _load_cached(*key, fps)) is not None:
+                clips[key] = clip
+    missing = [key for key in keys if key not in clips]
+    if workers > 1 and len(missing) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            fresh = list(pool.map(_generate_default, missing, chunksize=4))
+    else:
+        fresh = [_generate_default(key) for key in missing]
+    for key, (clip, solved) in zip(missing, fresh):
+        clips[key] = clip
+        if cache:
+            _store(*key, fps, solved)
+    return [clips[key] for key in keys]
