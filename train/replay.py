@@ -64,25 +64,19 @@ def main(args: Args) -> None:
     env = TrackingEnv(config, library, device=args.device)
     print(env.sim.describe())
 
-    writer, robots = None, min(args.usd_robots, env_count)
+    robots = min(args.usd_robots, env_count)
+    recorder = None
     if args.usd is not None and robots > 0:
-        from unitracker.export.usd import RolloutWriter
+        from unitracker.export.rollout import EnvRecorder
 
-        args.usd.parent.mkdir(parents=True, exist_ok=True)
-        writer = RolloutWriter(args.usd, robot_count=robots, labels=[library.clip_names[i] for i in range(robots)])
-
-    def record(env, batch):
-        if writer is not None and batch[0] == 0:
-            body_q = env.sim.state.body_q.numpy().reshape(env.env_count, -1, 7)[:robots]
-            writer.add_frame(body_q, _reference_body_q(env)[:robots])
+        recorder = EnvRecorder(args.usd, robots, list(library.clip_names))
 
     start = time.perf_counter()
-    metrics = sweep(env, list(range(len(clips))), reference_replay_policy(env), on_step=record)
+    metrics = sweep(env, list(range(len(clips))), reference_replay_policy(env), on_step=recorder)
     elapsed = time.perf_counter() - start
     tracked_steps = sum(m.frames_tracked for m in metrics)
-    if writer is not None:
-        frames = writer.frame_count
-        path = writer.close()
+    if recorder is not None:
+        path, frames = recorder.close()
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {frames} frames of {robots} robots and ghosts)")
 
     by_family = defaultdict(list)
@@ -98,15 +92,6 @@ def main(args: Args) -> None:
     out = summary.to_dict()
     out["clips"] = len(metrics)
     print(json.dumps(out))
-
-
-def _reference_body_q(env):
-    """Reference link poses of frame 0, [E, 30, 7] (position, quaternion xyzw)."""
-    import numpy as np
-
-    pos = env.reference.ref_body_pos_w.numpy()[:, 0]
-    quat = env.reference.ref_body_quat_w.numpy()[:, 0]
-    return np.concatenate([pos, quat], axis=-1)
 
 
 if __name__ == "__main__":

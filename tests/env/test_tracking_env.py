@@ -144,3 +144,20 @@ def test_end_of_clip_is_a_time_out(env_clips, device):
         assert env.truncated[torch.from_numpy(ended)].all()
         seen |= ended
     assert seen.all()
+
+
+def test_state_dict_round_trip_continues_bitwise(env_clips, device):
+    """Save the env after 10 steps, load it into a fresh env: the next 10 steps equal the uninterrupted run."""
+    config = teacher_env_config(ENV_COUNT)
+    randomized = dict(randomization=dataclasses.replace(config.randomization, dynamics=True, delay=True))
+    original = make_env(env_clips, device, **randomized)
+    run(original, 10)
+    saved = original.state_dict()
+    resumed = make_env(env_clips, device, **randomized)
+    run(resumed, 3, start=50)  # diverge first, so the load has something to overwrite
+    resumed.load_state_dict(saved)
+    run(original, 10, start=10)
+    run(resumed, 10, start=10)
+    a, b = snapshot(original), snapshot(resumed)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)

@@ -328,6 +328,55 @@ class TrackingEnv:
         self.sim.solver.notify_model_changed(flags)
         self._pending_randomization.zero_()
 
+    # Checkpointing ---------------------------------------------------------------------------------------------
+
+    def _state_arrays(self) -> dict[str, wp.array]:
+        """Every array that carries the env from one step to the next (physics, solver warm start, randomised
+        model fields, motion time, delay line, history, counters, current observations)."""
+        sim, model = self.sim, self.sim.model
+        arrays = {
+            "joint_q": sim.state.joint_q, "joint_qd": sim.state.joint_qd, "body_q": sim.state.body_q,
+            "body_qd": sim.state.body_qd, "joint_target_q": sim.control.joint_target_q,
+            "joint_f": sim.control.joint_f, "qacc_warmstart": sim.solver.mjw_data.qacc_warmstart,
+            "shape_material_mu": model.shape_material_mu, "body_mass": model.body_mass,
+            "body_inv_mass": model.body_inv_mass, "body_inertia": model.body_inertia,
+            "body_inv_inertia": model.body_inv_inertia, "body_com": model.body_com,
+            "joint_target_ke": model.joint_target_ke, "joint_target_kd": model.joint_target_kd,
+            "joint_effort_limit": model.joint_effort_limit,
+        }
+        reference = self.reference
+        arrays |= {name: getattr(reference, name) for name in vars(reference) if isinstance(getattr(reference, name),
+                                                                                          wp.array)}
+        names = ("_action", "_applied_action", "_last_action", "_action_line", "_action_delay", "_episode_step",
+                 "_step_count", "_history", "_history_head", "_teacher", "_critic", "_student", "_reward",
+                 "_reward_terms", "_done_reason", "_terminated", "_truncated", "_valid", "_reset_mask",
+                 "_pending_randomization", "_draw_count", "_privileged", "_mass_scale", "_gain_scale", "_curriculum",
+                 "_keypoint_distance")
+        return arrays | {name.lstrip("_"): getattr(self, name) for name in names}
+
+    def state_dict(self) -> dict:
+        """The env's whole dynamic state as NumPy arrays, plus the sampler's: enough to continue bitwise."""
+        state = {name: array.numpy().copy() for name, array in self._state_arrays().items()}
+        return {"arrays": state, "sampler": self.sampler.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` into this env's arrays (same config), then notify the solver of the model."""
+        import newton
+
+        arrays = self._state_arrays()
+        missing = sorted(set(arrays) - set(state["arrays"]))
+        if missing:
+            raise KeyError(f"env state lacks {missing}")
+        for name, array in arrays.items():
+            value = state["arrays"][name]
+            if tuple(value.shape) != tuple(array.numpy().shape):
+                raise ValueError(f"env state {name!r} has shape {value.shape}, this env {array.numpy().shape}")
+            array.assign(value)
+        self.sampler.load_state_dict(state["sampler"])
+        self.sim.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES
+                                             | newton.ModelFlags.BODY_INERTIAL_PROPERTIES
+                                             | newton.ModelFlags.JOINT_DOF_FORCE_PROPERTIES)
+
     def set_penalty_scale(self, scale: float) -> None:
         """Set the curriculum scale of the regularisation and penalty rewards (no recapture needed)."""
         self.curriculum.fill_(float(scale))

@@ -1,0 +1,41 @@
+"""Record a running :class:`unitracker.env.TrackingEnv` into a USD rollout: robots and their reference ghosts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["EnvRecorder"]
+
+
+class EnvRecorder:
+    """An ``on_step`` hook for :func:`unitracker.eval.sweep.sweep` that records the first envs of the first batch.
+
+    Each call appends one frame: the simulated link poses of envs ``0 .. robot_count - 1`` and the reference frame 0
+    of the same envs as translucent ghosts. :meth:`close` writes the file.
+    """
+
+    def __init__(self, path: Path, robot_count: int, labels: list[str], *, fps: float = 50.0):
+        from unitracker.export.usd import RolloutWriter
+
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self.robot_count = robot_count
+        self._first_batch = None
+        self.writer = RolloutWriter(path, robot_count=robot_count, labels=labels[:robot_count], fps=fps)
+
+    def __call__(self, env, batch) -> None:
+        if self._first_batch is None:
+            self._first_batch = tuple(batch)
+        if tuple(batch) != self._first_batch:
+            return
+        n = self.robot_count
+        body_q = env.sim.state.body_q.numpy().reshape(env.env_count, -1, 7)[:n]
+        ref_q = np.concatenate([env.reference.ref_body_pos_w.numpy()[:n, 0],
+                                env.reference.ref_body_quat_w.numpy()[:n, 0]], axis=-1)
+        self.writer.add_frame(body_q, ref_q)
+
+    def close(self) -> tuple[Path, int]:
+        """Write the file; returns its path and the number of frames."""
+        frames = self.writer.frame_count
+        return self.writer.close(), frames
