@@ -1,0 +1,95 @@
+"""Tracking metrics against hand-computed values on constructed clips."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from unitracker.eval import ClipMetrics, acc_dist, evaluate_clip, mpkpe_mm, success, summarize, vel_dist
+
+FPS = 50.0
+
+
+def test_success_needs_the_last_frame_and_no_failure():
+    assert success(failed=False, frames_tracked=100, frame_count=100)
+    assert not success(failed=True, frames_tracked=100, frame_count=100)  # failed on the last frame
+    assert not success(failed=False, frames_tracked=99, frame_count=100)  # stopped early
+
+
+def test_mpkpe_is_the_mean_euclidean_error_in_millimetres():
+    reference = np.zeros((2, 2, 3))
+    robot = np.zeros((2, 2, 3))
+    robot[0, 0] = [0.003, 0.004, 0.0]  # 5 mm
+    robot[0, 1] = [0.0, 0.0, 0.01]  # 10 mm
+    robot[1, 1] = [0.0, -0.006, 0.008]  # 10 mm; keypoint (1, 0) exact
+    assert mpkpe_mm(robot, reference) == pytest.approx((5 + 10 + 0 + 10) / 4)
+    assert mpkpe_mm(robot + 1.5, reference + 1.5) == pytest.approx(6.25)  # world frame: a shift of both cancels
+
+
+def test_vel_dist_is_the_mean_absolute_joint_velocity_difference():
+    reference = np.array([[1.0, -2.0], [0.5, 0.0], [0.0, 1.0]])
+    robot = reference + np.array([[0.1, -0.3], [0.0, 0.2], [-0.4, 0.0]])
+    assert vel_dist(robot, reference) == pytest.approx((0.1 + 0.3 + 0.0 + 0.2 + 0.4 + 0.0) / 6)
+
+
+def test_acc_dist_differences_velocities_at_the_frame_rate():
+    reference = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
+    robot = np.array([[0.0, 0.0], [0.5, 0.1], [1.5, 2.1]])
+    # Accelerations [rad/s²]: reference (50, 0), (0, 100); robot (25, 5), (50, 100).
+    expected = (abs(25 - 50) + abs(5 - 0) + abs(50 - 0) + abs(100 - 100)) / 4
+    assert acc_dist(robot, reference, FPS) == pytest.approx(expected)
+    assert math.isnan(acc_dist(robot[:1], reference[:1], FPS))
+
+
+def test_shape_mismatch_is_refused():
+    with pytest.raises(ValueError, match="shape"):
+        vel_dist(np.zeros((3, 23)), np.zeros((3, 29)))
+
+
+def _clip(name: str, frames: int, frame_count: int, *, error_m: float, vel_error: float, failed: bool) -> ClipMetrics:
+    body = np.zeros((frames, 4, 3))
+    joint_vel = np.zeros((frames, 3))
+    robot_body = body.copy()
+    robot_body[..., 0] = error_m
+    robot_vel = joint_vel.copy()
+    robot_vel[1::2] = vel_error  # alternating error: acceleration error vel_error · FPS on every difference frame
+    return evaluate_clip(name, body_pos_w=robot_body, ref_body_pos_w=body, joint_vel=robot_vel,
+                         ref_joint_vel=joint_vel, fps=FPS, frame_count=frame_count, failed=failed)
+
+
+def test_per_clip_and_aggregate_metrics():
+    clips = [_clip("walk", 10, 10, error_m=0.02, vel_error=0.2, failed=False),
+             _clip("kick", 4, 10, error_m=0.1, vel_error=1.0, failed=True),
+             _clip("bow", 30, 30, error_m=0.04, vel_error=0.6, failed=False)]
+    walk = clips[0]
+    assert walk.success and walk.frames_tracked == 10
+    assert walk.mpkpe_mm == pytest.approx(20.0)
+    assert walk.vel_dist == pytest.approx(0.2 * 5 / 10)  # 5 of 10 frames carry the error
+    assert walk.acc_dist == pytest.approx(0.2 * FPS)
+    assert not clips[1].success
+
+    overall = summarize(clips)
+    assert overall.success_rate == pytest.approx(2 / 3)
+    # Frame-pooled: 10, 4 and 30 frames (9, 3 and 29 difference frames for Acc-Dist).
+    assert overall.mpkpe_mm == pytest.approx((10 * 20 + 4 * 100 + 30 * 40) / 44)
+    assert overall.vel_dist == pytest.approx((10 * 0.1 + 4 * 0.5 + 30 * 0.3) / 44)
+    assert overall.acc_dist == pytest.approx((9 * 10 + 3 * 50 + 29 * 30) / 41)
+
+    succeeded = summarize(clips, successful_only=True)
+    assert succeeded.success_rate == pytest.approx(2 / 3)
+    assert succeeded.mpkpe_mm == pytest.approx((10 * 20 + 30 * 40) / 40)
+    assert succeeded.acc_dist == pytest.approx((9 * 10 + 29 * 30) / 38)
+
+    report = json.loads(succeeded.to_json())
+    assert set(report) == {"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips"}
+    assert [clip["name"] for clip in report["clips"]] == ["walk", "kick", "bow"]
+    assert report["clips"][1]["success"] is False
+
+
+def test_no_successful_clip_gives_null_metrics_in_strict_json():
+    clips = [_clip("fall", 3, 10, error_m=0.3, vel_error=1.0, failed=True)]
+    report = json.loads(summarize(clips, successful_only=True).to_json())
+    assert report["success_rate"] == 0.0 and report["mpkpe_mm"] is None and report["acc_dist"] is None

@@ -1,0 +1,128 @@
+"""Checkpoints: bitwise resume, layout refusal, atomic save."""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+import pytest
+import torch
+
+from target_env import SMALL_PPO, TargetEnv, make_learner
+from unitracker.learn import CheckpointMismatchError, load_checkpoint, save_checkpoint
+
+ENV_COUNT = 32
+LAYOUT = {"obs_layout": "teacher:x,error;critic:x,error,phase", "joint_order": "sha256:0123abcd"}
+
+
+def _iterate(learner, env, obs, iterations: int):
+    stats = []
+    for _ in range(iterations):
+        obs = learner.collect(env, obs)
+        stats.append(learner.update())
+    return obs, stats
+
+
+def _assert_states_equal(a, b, where: str = "state") -> None:
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            _assert_states_equal(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_states_equal(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
+
+
+def test_resume_continues_bitwise_identically(tmp_path):
+    first, more = 3, 2
+    # A: first + more iterations without interruption.
+    learner_a, env_a = make_learner(ENV_COUNT), TargetEnv(ENV_COUNT, seed=5)
+    _, stats_a = _iterate(learner_a, env_a, env_a.reset(), first + more)
+
+    # B: first iterations, save, then a fresh learner and env (another init seed) resume from the file.
+    learner_b, env_b = make_learner(ENV_COUNT), TargetEnv(ENV_COUNT, seed=5)
+    _, stats_b = _iterate(learner_b, env_b, env_b.reset(), first)
+    path = save_checkpoint(tmp_path / "model.pt", iteration=first, learner=learner_b.state_dict(), layout=LAYOUT,
+                           config=SMALL_PPO, extra={"env": env_b.state_dict()})
+    del learner_b, env_b
+    torch.manual_seed(1234)  # the global RNG is scrambled; the run must not depend on it
+    checkpoint = load_checkpoint(path, layout=LAYOUT)
+    learner_c, env_c = make_learner(ENV_COUNT, init_seed=99), TargetEnv(ENV_COUNT, seed=77)
+    learner_c.load_state_dict(checkpoint.learner)
+    env_c.load_state_dict(checkpoint.extra["env"])
+    assert checkpoint.iteration == first
+    assert checkpoint.config["mini_batch_count"] == SMALL_PPO.mini_batch_count
+    _, stats_c = _iterate(learner_c, env_c, env_c.reset(), more)
+
+    assert stats_b + stats_c == stats_a
+    # Models, optimiser moments, normaliser count/mean/var, generator, learning rate, iteration, episode counters.
+    _assert_states_equal(learner_a.state_dict(), learner_c.state_dict())
+    _assert_states_equal(env_a.state_dict(), env_c.state_dict())
+    assert learner_c.optimizer.state_dict()["state"][0]["exp_avg_sq"].abs().sum() > 0
+    assert learner_c.normalizers["teacher"].count.item() == (first + more) * ENV_COUNT * SMALL_PPO.steps_per_env
+
+
+def test_checkpoint_with_another_layout_is_refused(tmp_path):
+    learner = make_learner(8, steps_per_env=2, mini_batch_count=1)
+    path = save_checkpoint(tmp_path / "model.pt", iteration=1, learner=learner.state_dict(), layout=LAYOUT)
+    other = {**LAYOUT, "joint_order": "sha256:ffff0000"}
+    with pytest.raises(CheckpointMismatchError, match="joint_order") as error:
+        load_checkpoint(path, layout=other)
+    assert "sha256:0123abcd" in str(error.value) and "sha256:ffff0000" in str(error.value)
+    with pytest.raises(CheckpointMismatchError, match="layout"):
+        load_checkpoint(path, layout="teacher:x,error")
+    assert load_checkpoint(path, layout=dict(LAYOUT)).iteration == 1
+
+
+def test_interrupted_save_leaves_the_previous_checkpoint_loadable(tmp_path, monkeypatch):
+    learner = make_learner(8, steps_per_env=2, mini_batch_count=1)
+    path = save_checkpoint(tmp_path / "model.pt", iteration=1, learner=learner.state_dict(), layout=LAYOUT)
+    saved_bytes = path.read_bytes()
+
+    def dying_save(obj, file, *args, **kwargs):
+        file.write(b"half a checkpoint")
+        raise KeyboardInterrupt("killed while writing")
+
+    monkeypatch.setattr(torch, "save", dying_save)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(path, iteration=2, learner=learner.state_dict(), layout=LAYOUT)
+    monkeypatch.undo()
+    assert path.read_bytes() == saved_bytes
+    assert load_checkpoint(path, layout=LAYOUT).iteration == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt"]  # no temporary file left behind
+
+
+class _Mode(enum.IntEnum):
+    A = 3
+
+
+def test_extra_state_round_trips_and_global_rng_is_restored(tmp_path):
+    extra = {"sampler": {"bin_cdf": np.linspace(0.1, 1.0, 5, dtype=np.float32), "env_start_bin": np.arange(4),
+                         "mode": _Mode.A, "update_count": np.int64(7)},
+             "curriculum": {"penalty_scale": 0.25, "levels": (1, 2)}}
+    np.random.seed(3)
+    torch.manual_seed(3)
+    path = save_checkpoint(tmp_path / "c.pt", iteration=0, learner={}, layout="v1", extra=extra)
+    expected_numpy, expected_torch = np.random.rand(3), torch.rand(3)
+    np.random.seed(4)
+    torch.manual_seed(4)
+    loaded = load_checkpoint(path, layout="v1").extra
+    assert np.array_equal(np.random.rand(3), expected_numpy) and torch.equal(torch.rand(3), expected_torch)
+    sampler = loaded["sampler"]
+    assert isinstance(sampler["bin_cdf"], np.ndarray) and sampler["bin_cdf"].dtype == np.float32
+    assert np.array_equal(sampler["bin_cdf"], extra["sampler"]["bin_cdf"])
+    assert np.array_equal(sampler["env_start_bin"], np.arange(4))
+    assert sampler["mode"] == 3 and sampler["update_count"] == 7
+    assert loaded["curriculum"] == {"penalty_scale": 0.25, "levels": (1, 2)}
+
+
+def test_unstorable_state_is_rejected_before_writing(tmp_path):
+    with pytest.raises(TypeError, match=r"extra\.sampler\.library"):
+        save_checkpoint(tmp_path / "c.pt", iteration=0, learner={}, layout="v1",
+                        extra={"sampler": {"library": object()}})
+    assert not any(tmp_path.iterdir())

@@ -1,0 +1,142 @@
+"""PPO on the 1-D target env: it learns, it is seeded, invalid transitions do not reach the update."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from target_env import TargetEnv, make_learner
+
+ENV_COUNT = 64
+
+
+def _train(learner, env, iterations: int) -> list[dict[str, float]]:
+    obs = env.reset()
+    history = []
+    for _ in range(iterations):
+        obs = learner.collect(env, obs)
+        history.append(learner.update())
+    return history
+
+
+def test_ppo_improves_the_return():
+    learner = make_learner(ENV_COUNT)
+    history = _train(learner, TargetEnv(ENV_COUNT, seed=1), 30)
+    first = history[0]["reward_mean"]
+    last = sum(stats["reward_mean"] for stats in history[-3:]) / 3
+    # A random policy (std 1) scores about 0.4 per step; moving to the target and staying scores close to 1.
+    assert first < 0.6
+    assert last > 0.85
+    assert history[-1]["episode_length_mean"] > history[0]["episode_length_mean"]
+    assert all(math.isfinite(value) for stats in history for value in stats.values())
+
+
+def test_seeded_runs_reproduce_and_other_seeds_diverge():
+    def run(seed: int) -> torch.Tensor:
+        learner = make_learner(ENV_COUNT, seed=seed)
+        _train(learner, TargetEnv(ENV_COUNT, seed=1), 2)
+        return torch.cat([p.detach().flatten() for p in learner.actor_critic.parameters()])
+
+    first = run(0)
+    assert torch.equal(first, run(0))
+    assert not torch.equal(first, run(1))
+
+
+def _collect_with_invalid(learner, env, invalid_at: dict[int, list[int]]) -> None:
+    """One rollout in which the envs ``invalid_at[t]`` blow up at step ``t``."""
+    obs = env.reset()
+    learner.storage.clear()
+    for t in range(learner.config.steps_per_env):
+        if t in invalid_at:
+            env.poison(invalid_at[t])
+        actions = learner.act(obs)
+        obs, reward, terminated, truncated, info = env.step(actions)
+        learner.process_env_step(reward, terminated, truncated, info)
+    learner.compute_returns(obs)
+
+
+def _fill_invalid(learner, value) -> None:
+    """Overwrite every stored field of the invalid transitions with ``value(shape)``."""
+    storage = learner.storage
+    invalid = ~storage.valid
+    for buffer in [*storage.obs.values(), storage.actions, storage.action_mean, storage.action_std,
+                   storage.log_probs, storage.values, storage.rewards, storage.advantages, storage.returns]:
+        buffer[invalid] = value(buffer[invalid].shape)
+
+
+def test_invalid_transitions_do_not_affect_the_update():
+    invalid_at = {3: [3, 17, 41], 9: [5]}
+    learners = []
+    for garbage in (None, lambda shape: torch.full(shape, math.nan), lambda shape: 1e6 * torch.randn(shape)):
+        learner = make_learner(ENV_COUNT, desired_kl=0.01)
+        _collect_with_invalid(learner, TargetEnv(ENV_COUNT, seed=3), invalid_at)
+        if garbage is not None:
+            _fill_invalid(learner, garbage)
+        stats = learner.update()
+        learners.append((learner, stats))
+
+    reference, reference_stats = learners[0]
+    assert reference_stats["invalid_fraction"] == pytest.approx(4 / (ENV_COUNT * reference.config.steps_per_env))
+    assert all(math.isfinite(v) for k, v in reference_stats.items() if not k.startswith("episode"))
+    valid_count = int(reference.storage.valid.sum())
+    for key, normalizer in reference.normalizers.items():
+        assert normalizer.count.item() == valid_count, key
+    reference_state = reference.state_dict()
+    for learner, stats in learners[1:]:
+        assert stats == reference_stats
+        state = learner.state_dict()
+        for name, param in reference_state["actor_critic"].items():
+            assert torch.equal(param, state["actor_critic"][name]), name
+        for name, buffer in reference_state["normalizers"].items():
+            assert torch.equal(buffer, state["normalizers"][name]), name
+
+
+def test_invalid_transitions_are_sanitised_in_storage():
+    learner = make_learner(ENV_COUNT)
+    _collect_with_invalid(learner, TargetEnv(ENV_COUNT, seed=3), {2: [0, 1]})
+    storage = learner.storage
+    assert not storage.valid[2, :2].any() and storage.valid.sum() == storage.valid.numel() - 2
+    for name, buffer in storage.flat().items():
+        if buffer.is_floating_point():
+            assert torch.isfinite(buffer).all(), name
+
+
+def test_kl_adaptive_learning_rate_schedule():
+    learner = make_learner(8, steps_per_env=2, mini_batch_count=1, learning_rate=1e-3, desired_kl=0.01,
+                           learning_rate_min=5e-4, learning_rate_max=2e-3)
+    learner._adapt_learning_rate(0.05)  # above 2 · desired: / 1.5
+    assert learner.learning_rate == pytest.approx(1e-3 / 1.5)
+    learner._adapt_learning_rate(0.05)  # bounded below
+    assert learner.learning_rate == pytest.approx(5e-4)
+    learner._adapt_learning_rate(0.012)  # inside the band: unchanged
+    assert learner.learning_rate == pytest.approx(5e-4)
+    for _ in range(4):  # below desired / 2: x 1.5, bounded above
+        learner._adapt_learning_rate(0.001)
+    assert learner.learning_rate == pytest.approx(2e-3)
+    assert all(group["lr"] == learner.learning_rate for group in learner.optimizer.param_groups)
+
+
+def test_missing_env_info_is_a_clear_error():
+    learner = make_learner(8, steps_per_env=2, mini_batch_count=1)
+    obs = {"teacher": torch.zeros(8, 2), "critic": torch.zeros(8, 3)}
+    learner.act(obs)
+    flags = torch.zeros(8, dtype=torch.bool)
+    with pytest.raises(KeyError, match="terminal_obs"):
+        learner.process_env_step(torch.zeros(8), flags, flags, {"valid": ~flags})
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="host syncs are only observable on CUDA")
+def test_rollout_loop_does_not_sync_with_the_host():
+    learner = make_learner(ENV_COUNT, device="cuda")
+    env = TargetEnv(ENV_COUNT, seed=1, device="cuda")
+    obs = learner.collect(env, env.reset())  # warm-up: lazy CUDA initialisation may sync
+    learner.update()
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        learner.collect(env, obs)
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert math.isfinite(learner.update()["reward_mean"])

@@ -1,0 +1,54 @@
+"""train/teacher.py end to end at a tiny size: it trains, checkpoints, and a resumed run continues bitwise."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import sys
+from pathlib import Path
+
+import torch
+
+from unitracker.learn.checkpoint import load_checkpoint
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _teacher_module():
+    spec = importlib.util.spec_from_file_location("teacher_script", REPO / "train" / "teacher.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module
+
+
+def _args(module, run_dir: Path, iterations: int, resume: Path | None = None):
+    ppo = dataclasses.replace(module.PPOConfig(), steps_per_env=8, mini_batch_count=2, epoch_count=2)
+    model = module.ActorCriticConfig(actor_hidden_dims=(32,), critic_hidden_dims=(32,))
+    return module.Args(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume,
+                       save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model)
+
+
+def test_resumed_run_equals_uninterrupted_run(tmp_path):
+    """Train 3 iterations straight, and 2 then resume for 1: the final checkpoints hold identical learners."""
+    module = _teacher_module()
+    module.main(_args(module, tmp_path / "straight", 3))
+    module.main(_args(module, tmp_path / "split", 2))
+    first = tmp_path / "split" / "checkpoint.pt"
+    module.main(_args(module, tmp_path / "resumed", 3, resume=first))
+
+    def learner(run: str):
+        env_layout = torch.load(tmp_path / run / "checkpoint.pt", weights_only=True)["layout"]
+        return load_checkpoint(tmp_path / run / "checkpoint.pt", layout=env_layout, restore_global_rng=False)
+
+    straight, resumed = learner("straight"), learner("resumed")
+    assert straight.iteration == resumed.iteration == 3
+    for key, value in straight.learner["actor_critic"].items():
+        assert torch.equal(value, resumed.learner["actor_critic"][key]), key
+    for key in ("episode_return", "episode_length"):
+        assert torch.equal(straight.learner[key], resumed.learner[key]), key
+    state_a, state_b = straight.extra["env"]["arrays"], resumed.extra["env"]["arrays"]
+    for key in state_a:
+        assert (state_a[key] == state_b[key]).all(), key
+    assert (tmp_path / "straight" / "config.json").exists()
+    assert any((tmp_path / "straight" / "tensorboard").iterdir())

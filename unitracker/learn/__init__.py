@@ -1,0 +1,49 @@
+"""Learners and their parts: actor-critic networks, observation normaliser, rollout storage, PPO, checkpoints,
+data parallelism.
+
+Imports torch; ``import unitracker`` does not import this package.
+"""
+
+from unitracker.learn.checkpoint import (
+    Checkpoint,
+    CheckpointMismatchError,
+    layout_digest,
+    load_checkpoint,
+    save_checkpoint,
+)
+from unitracker.learn.distributed import DistributedContext, RankZeroLogger, destroy_distributed, init_distributed
+from unitracker.learn.models import (
+    ActorCritic,
+    ActorCriticConfig,
+    build_mlp,
+    gaussian_entropy,
+    gaussian_kl,
+    gaussian_log_prob,
+)
+from unitracker.learn.normalizer import ObsNormalizer
+from unitracker.learn.ppo import PPO, PPOConfig, Policy, VecEnv
+from unitracker.learn.storage import RolloutStorage
+
+__all__ = [
+    "PPO",
+    "ActorCritic",
+    "ActorCriticConfig",
+    "Checkpoint",
+    "CheckpointMismatchError",
+    "DistributedContext",
+    "ObsNormalizer",
+    "PPOConfig",
+    "Policy",
+    "RankZeroLogger",
+    "RolloutStorage",
+    "VecEnv",
+    "build_mlp",
+    "destroy_distributed",
+    "gaussian_entropy",
+    "gaussian_kl",
+    "gaussian_log_prob",
+    "init_distributed",
+    "layout_digest",
+    "load_checkpoint",
+    "save_checkpoint",
+]

@@ -1,0 +1,239 @@
+"""Atomic training checkpoints that hold everything needed to resume bitwise, and refuse a foreign layout.
+
+A checkpoint is one ``torch.save`` file holding::
+
+    {"format": 1, "iteration": int, "learner": learner.state_dict(), "rng": {...}, "config": {...},
+     "layout": {...}, "layout_digest": str, "extra": {...}}
+
+``learner`` is the learner's own state (for :class:`~unitracker.learn.ppo.PPO`: networks, optimiser moments,
+normalisers, its generator, learning rate); ``rng`` the global generators (torch CPU, every initialised CUDA device,
+NumPy's legacy global state), restored on load for code outside the learner that draws from them; ``config`` the
+run's configuration as plain data; ``extra`` whatever else the caller must resume (sampler, curriculum, env state).
+
+Safety: the file is written to a temporary file in the target directory, flushed and fsynced, then moved over the
+target with ``os.replace`` (atomic on POSIX), so an interrupted save leaves the previous checkpoint intact. Loading
+uses ``torch.load(weights_only=True)``; to allow that, NumPy arrays and scalars in the state are stored as tensors
+and restored as NumPy on load, enums as their values, dataclasses as dicts, and anything else that is not plain data
+(str, int, float, bool, None, tensors, lists, tuples, dicts with str keys) is rejected when saving.
+
+Layout: the caller describes what the networks' inputs and outputs mean (observation layout, joint order), as a
+string or a mapping of strings; loading with a different description raises :class:`CheckpointMismatchError`
+naming the entries that differ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["Checkpoint", "CheckpointMismatchError", "layout_digest", "load_checkpoint", "save_checkpoint"]
+
+_FORMAT = 1
+_NUMPY_TAG = "__numpy__"
+
+Layout = str | Mapping[str, str]
+
+
+class CheckpointMismatchError(ValueError):
+    """A checkpoint was written for another observation layout or joint order than the one loading it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """A loaded checkpoint."""
+
+    path: Path
+    """File it was read from."""
+    iteration: int
+    """Training iterations completed when it was written."""
+    learner: dict[str, Any]
+    """The learner's ``state_dict()``, tensors on the CPU (``load_state_dict`` methods copy them to their device)."""
+    config: Any
+    """The run configuration as plain data (dicts, lists, scalars)."""
+    layout: dict[str, str]
+    """The layout description it was written with (a string layout is stored as ``{"layout": s}``)."""
+    extra: dict[str, Any]
+    """The caller's extra state (sampler, curriculum, env), NumPy arrays restored as NumPy."""
+
+
+def layout_digest(layout: Layout) -> str:
+    """SHA-256 hex digest of a layout description (a string, or a mapping hashed as sorted canonical JSON)."""
+    return hashlib.sha256(json.dumps(_layout_dict(layout), sort_keys=True).encode()).hexdigest()
+
+
+def save_checkpoint(path: str | os.PathLike, *, iteration: int, learner: Mapping[str, Any], layout: Layout,
+                    config: Any = None, extra: Mapping[str, Any] | None = None) -> Path:
+    """Write a checkpoint atomically (temporary file, fsync, ``os.replace``); with several processes, on rank 0 only.
+
+    Args:
+        path: Target file; its directory is created if missing.
+        iteration: Training iterations completed.
+        learner: The learner's ``state_dict()``.
+        layout: Observation layout / joint-order description the checkpoint is valid for.
+        config: The run configuration (a dataclass, a mapping or plain data).
+        extra: More state to resume: sampler, curriculum, env (plain data, tensors, NumPy arrays).
+
+    Returns:
+        The path written.
+
+    Raises:
+        TypeError: if some value is not storable as plain data (the message names its key path); nothing is
+            written then.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {
+        "format": _FORMAT,
+        "iteration": int(iteration),
+        "learner": _encode(learner, "learner"),
+        "rng": _global_rng_state(),
+        "config": _encode(config, "config"),
+        "layout": _layout_dict(layout),
+        "layout_digest": layout_digest(layout),
+        "extra": _encode(dict(extra or {}), "extra"),
+    }
+    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as file:
+            torch.save(state, file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+    _fsync_directory(path.parent)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_rng: bool = True) -> Checkpoint:
+    """Read a checkpoint written by :func:`save_checkpoint`, refusing one of another layout.
+
+    Args:
+        path: Checkpoint file.
+        layout: The layout description of the code loading it; must equal the stored one.
+        restore_global_rng: Set the global torch (CPU and saved CUDA devices) and NumPy generators to their
+            saved states.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        CheckpointMismatchError: if the stored layout differs from ``layout`` (the message lists the entries).
+        ValueError: if the file is not a checkpoint of this format.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict) or state.get("format") != _FORMAT:
+        raise ValueError(f"{path} is not a unitracker checkpoint of format {_FORMAT}")
+    expected = _layout_dict(layout)
+    if state["layout_digest"] != layout_digest(expected):
+        stored = state["layout"]
+        differing = sorted(key for key in stored.keys() | expected.keys() if stored.get(key) != expected.get(key))
+        lines = [f"  {key}: checkpoint {stored.get(key, '<missing>')!r}, expected {expected.get(key, '<missing>')!r}"
+                 for key in differing]
+        raise CheckpointMismatchError(f"checkpoint {path} was written for another layout; differing entries:\n"
+                                      + "\n".join(lines))
+    if restore_global_rng:
+        _set_global_rng_state(state["rng"])
+    return Checkpoint(path=path, iteration=int(state["iteration"]), learner=_decode(state["learner"]),
+                      config=_decode(state["config"]),
+                      layout=dict(state["layout"]), extra=_decode(state["extra"]))
+
+
+def _layout_dict(layout: Layout) -> dict[str, str]:
+    if isinstance(layout, str):
+        return {"layout": layout}
+    if not isinstance(layout, Mapping) or not all(isinstance(k, str) and isinstance(v, str)
+                                                  for k, v in layout.items()):
+        raise TypeError("a checkpoint layout is a string or a mapping of strings to strings")
+    return dict(layout)
+
+
+def _encode(value: Any, where: str) -> Any:
+    """``value`` as data ``torch.load(weights_only=True)`` accepts (see the module docstring)."""
+    if value is None or type(value) in (bool, int, float, str) or isinstance(value, (torch.Tensor, torch.Size)):
+        return value
+    if isinstance(value, enum.Enum):  # before the int/str subclass check: IntEnum, StrEnum
+        return _encode(value.value, where)
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise TypeError(f"{where}: NumPy array of dtype {value.dtype} cannot be stored in a checkpoint")
+        return {_NUMPY_TAG: torch.from_numpy(np.ascontiguousarray(value).copy())}
+    if isinstance(value, np.generic):
+        return _encode(value.item(), where)
+    for plain in (int, float, str):  # other subclasses of the plain types
+        if isinstance(value, plain):
+            return plain(value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _encode({f.name: getattr(value, f.name) for f in dataclasses.fields(value)}, where)
+    if isinstance(value, Mapping):
+        encoded = {}
+        for key, item in value.items():
+            if not isinstance(key, (str, int)):
+                raise TypeError(f"{where}: key {key!r} of type {type(key).__name__} cannot be stored in a checkpoint")
+            encoded[key] = _encode(item, f"{where}.{key}")
+        return encoded
+    if isinstance(value, (list, tuple)):
+        items = [_encode(item, f"{where}[{i}]") for i, item in enumerate(value)]
+        return items if isinstance(value, list) else tuple(items)
+    raise TypeError(f"{where}: value of type {type(value).__name__} cannot be stored in a checkpoint")
+
+
+def _decode(value: Any) -> Any:
+    if isinstance(value, dict):
+        if value.keys() == {_NUMPY_TAG}:
+            return value[_NUMPY_TAG].numpy()
+        return {key: _decode(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_decode(item) for item in value]
+    if isinstance(value, tuple):
+        return tuple(_decode(item) for item in value)
+    return value
+
+
+def _global_rng_state() -> dict[str, Any]:
+    kind, key, pos, has_gauss, cached_gaussian = np.random.get_state(legacy=True)
+    state: dict[str, Any] = {
+        "torch_cpu": torch.get_rng_state(),
+        "numpy": {"kind": kind, "key": torch.from_numpy(key.astype(np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "cached_gaussian": float(cached_gaussian)},
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["torch_cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_global_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch_cpu"])
+    numpy_state = state["numpy"]
+    np.random.set_state((numpy_state["kind"], numpy_state["key"].numpy().astype(np.uint32), numpy_state["pos"],
+                         numpy_state["has_gauss"], numpy_state["cached_gaussian"]))
+    if "torch_cuda" in state and torch.cuda.is_available():
+        saved = state["torch_cuda"]
+        for index in range(min(len(saved), torch.cuda.device_count())):
+            torch.cuda.set_rng_state(saved[index], device=index)
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Persist the rename itself (POSIX); a no-op where directories cannot be opened."""
+    try:
+        descriptor = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)

@@ -1,0 +1,408 @@
+"""PPO with clipped surrogate and value losses, an entropy bonus and a KL-adaptive learning rate.
+
+One iteration is :meth:`PPO.collect` (``steps_per_env`` env steps, returns by GAE, see :mod:`.storage`) then
+:meth:`PPO.update` (``epoch_count`` passes over the rollout in ``mini_batch_count`` shuffled mini-batches). The
+actor reads observation key ``actor_obs_key`` and the critic ``critic_obs_key``, each through its own running
+normaliser. Per mini-batch, with ``m`` the valid samples of the mini-batch over all processes, ``rho =
+exp(log pi(a|s) - log pi_old(a|s))`` and ``A`` the advantages (normalised over the valid samples of the rollout):
+
+    L = (1 / |m|) · sum_m [ -min(rho · A, clip(rho, 1 - eps, 1 + eps) · A)
+                            + c_v · max((V - R)², (V_old + clip(V - V_old, -eps_v, eps_v) - R)²)
+                            - c_e · H(pi) ]
+
+followed by gradient averaging over the processes, global gradient-norm clipping and an Adam step. With
+``desired_kl`` set, the learning rate follows the mini-batch's mean ``KL(pi_old || pi)`` (averaged over the
+processes) before the step: divided by 1.5 above ``2 · desired_kl``, multiplied by 1.5 below ``desired_kl / 2``,
+kept in ``[learning_rate_min, learning_rate_max]``.
+
+Invalid transitions (``info["valid"]`` false) are excluded from every loss, count and statistic, and from the
+normaliser; their stored inputs are replaced by neutral values before the forward pass, so whatever they hold (NaN
+included) cannot reach a gradient through ``0 · NaN``. The normalisers are frozen during a rollout and folded
+forward with its valid observations at the end of :meth:`PPO.update`, so the stored log-probabilities and values
+stay those of the networks' actual inputs (the first rollout sees the empty normaliser: identity up to clipping).
+The rollout loop never syncs with the host; :meth:`PPO.update` syncs once per mini-batch for the learning rate
+and once at the end for its statistics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import torch
+from torch import nn
+
+from unitracker.learn.distributed import DistributedContext
+from unitracker.learn.models import gaussian_entropy, gaussian_kl, gaussian_log_prob
+from unitracker.learn.normalizer import ObsNormalizer
+from unitracker.learn.storage import RolloutStorage
+
+__all__ = ["PPO", "PPOConfig", "Policy", "VecEnv"]
+
+Obs = Mapping[str, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Rollout length, losses, optimiser and observation handling of PPO."""
+
+    steps_per_env: int = 24
+    """Control steps per env per rollout."""
+    epoch_count: int = 5
+    """Passes over each rollout."""
+    mini_batch_count: int = 4
+    """Mini-batches per pass (must divide ``steps_per_env · env_count``)."""
+    gamma: float = 0.99
+    """Discount per control step."""
+    gae_lambda: float = 0.95
+    """GAE trace decay."""
+    clip_ratio: float = 0.2
+    """Surrogate clip ``eps``: the probability ratio is clipped to ``[1 - eps, 1 + eps]``."""
+    value_clip: float | None = 0.2
+    """Value clip ``eps_v`` around the collection-time value; ``None``: plain squared error."""
+    value_loss_coef: float = 1.0
+    """Weight ``c_v`` of the value loss."""
+    entropy_coef: float = 0.005
+    """Weight ``c_e`` of the entropy bonus."""
+    learning_rate: float = 1e-3
+    """Initial Adam learning rate."""
+    learning_rate_min: float = 1e-5
+    """Lower bound of the adaptive learning rate."""
+    learning_rate_max: float = 1e-2
+    """Upper bound of the adaptive learning rate."""
+    desired_kl: float | None = 0.01
+    """Target mean KL per mini-batch of the adaptive learning rate; ``None``: fixed learning rate."""
+    max_grad_norm: float = 1.0
+    """Bound of the global gradient L2 norm."""
+    normalize_advantage: bool = True
+    """Standardise the advantages over the rollout's valid samples (all processes) before the epochs."""
+    normalize_obs: bool = True
+    """Pass the actor and critic inputs through running normalisers."""
+    obs_clip: float = 5.0
+    """Bound of the normalised observations."""
+    actor_obs_key: str = "teacher"
+    """Observation key the actor reads."""
+    critic_obs_key: str = "critic"
+    """Observation key the critic reads."""
+    seed: int = 0
+    """Seed of the learner's generator (exploration noise, mini-batch order); rank ``r`` uses ``seed + r``."""
+
+
+class Policy(Protocol):
+    """What PPO needs of a network (``ActorCritic`` is one; a residual policy may be another)."""
+
+    actor_obs_dim: int
+    critic_obs_dim: int
+    action_dim: int
+
+    def action_mean_std(self, actor_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Gaussian mean and std, each [N, action_dim], of normalised actor observations [N, actor_obs_dim]."""
+
+    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """Value [N] of normalised critic observations [N, critic_obs_dim]."""
+
+
+class VecEnv(Protocol):
+    """The env contract: tensors on the env's device, live views overwritten by the next step."""
+
+    def step(self, actions: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor,
+                                                   torch.Tensor, dict[str, Any]]:
+        """``obs, reward [E], terminated [E], truncated [E], info`` with ``info["valid"]`` [E] bool and
+        ``info["terminal_obs"]`` (pre-reset observations of the envs done this step)."""
+
+
+_STAT_NAMES = ("loss_surrogate", "loss_value", "entropy", "kl", "clip_fraction")
+# Sums over the env steps since the last update (the first five), then over the stored rollout.
+_ROLLOUT_NAMES = ("reward_sum", "reward_count", "episode_return_sum", "episode_length_sum", "episode_count",
+                  "transition_count", "valid_count", "action_std_sum")
+_STEP_NAME_COUNT = 5
+
+
+class PPO:
+    """On-policy learner for one process of a data-parallel group.
+
+    Attributes:
+        actor_critic: The policy and value networks.
+        config: PPO settings.
+        env_count: Envs of this process.
+        device: Device of the env tensors, networks and storage.
+        distributed: This process's place in the data-parallel group.
+        normalizers: Observation normaliser per key read (empty with ``normalize_obs`` off).
+        storage: Rollout buffers.
+        optimizer: Adam over the parameters of ``actor_critic``.
+        generator: The learner's generator on ``device``.
+        learning_rate: Current learning rate.
+        update_count: Calls of :meth:`update` so far.
+    """
+
+    def __init__(self, actor_critic: nn.Module, env_count: int, config: PPOConfig = PPOConfig(), *,
+                 device: torch.device | str, distributed: DistributedContext = DistributedContext()) -> None:
+        """Set up storage, normalisers, optimiser and generator; parameters are broadcast from rank 0."""
+        sample_count = config.steps_per_env * env_count
+        if sample_count % config.mini_batch_count != 0:
+            raise ValueError(f"mini_batch_count {config.mini_batch_count} does not divide the rollout's "
+                             f"{sample_count} samples ({config.steps_per_env} steps x {env_count} envs)")
+        obs_dims = {config.actor_obs_key: actor_critic.actor_obs_dim}
+        if obs_dims.setdefault(config.critic_obs_key, actor_critic.critic_obs_dim) != actor_critic.critic_obs_dim:
+            raise ValueError(f"actor and critic both read {config.critic_obs_key!r} but with different dims")
+        self.actor_critic = actor_critic
+        self.config = config
+        self.env_count = env_count
+        self.device = torch.device(device)
+        self.distributed = distributed
+        self.normalizers = nn.ModuleDict()
+        if config.normalize_obs:
+            for key, dim in obs_dims.items():
+                self.normalizers[key] = ObsNormalizer(dim, clip=config.obs_clip, device=self.device)
+        distributed.broadcast_module_(self.actor_critic)
+        distributed.broadcast_module_(self.normalizers)
+        self.storage = RolloutStorage(config.steps_per_env, env_count, obs_dims, actor_critic.action_dim,
+                                      gamma=config.gamma, gae_lambda=config.gae_lambda, device=self.device)
+        self.learning_rate = config.learning_rate
+        self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=config.learning_rate)
+        self.generator = torch.Generator(device=self.device).manual_seed(distributed.seed(config.seed))
+        self.update_count = 0
+        self._rollout_sums = torch.zeros(_STEP_NAME_COUNT, dtype=torch.float64, device=self.device)
+        self._episode_return = torch.zeros(env_count, dtype=torch.float64, device=self.device)
+        self._episode_length = torch.zeros(env_count, dtype=torch.float64, device=self.device)
+
+    # Rollout ---------------------------------------------------------------------------------------------------
+
+    def normalize(self, key: str, obs: torch.Tensor) -> torch.Tensor:
+        """Observation ``obs`` [N, D] of key ``key`` as the networks read it."""
+        return self.normalizers[key](obs) if key in self.normalizers else obs
+
+    @torch.no_grad()
+    def act(self, obs: Obs) -> torch.Tensor:
+        """Sample actions [E, A] for ``obs`` and record the policy side of the step in the storage."""
+        key_actor, key_critic = self.config.actor_obs_key, self.config.critic_obs_key
+        mean, std = self.actor_critic.action_mean_std(self.normalize(key_actor, obs[key_actor]))
+        noise = torch.randn(mean.shape, generator=self.generator, device=self.device, dtype=mean.dtype)
+        actions = mean + std * noise
+        values = self.actor_critic.value(self.normalize(key_critic, obs[key_critic]))
+        self.storage.record_policy(obs, actions, mean, std, gaussian_log_prob(actions, mean, std), values)
+        return actions
+
+    @torch.no_grad()
+    def act_inference(self, obs: Obs) -> torch.Tensor:
+        """Deterministic actions (the policy mean) [E, A]; records nothing."""
+        key = self.config.actor_obs_key
+        return self.actor_critic.action_mean_std(self.normalize(key, obs[key]))[0]
+
+    @torch.no_grad()
+    def process_env_step(self, reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
+                         info: Mapping[str, Any]) -> None:
+        """Record the env side of the step: rewards with time-out bootstrap, flags, episode statistics."""
+        for name in ("valid", "terminal_obs"):
+            if name not in info:
+                raise KeyError(f"env info lacks {name!r}: the env contract requires info['valid'] [E] bool and "
+                               f"info['terminal_obs'] (pre-reset observations, for time-out bootstrapping)")
+        key = self.config.critic_obs_key
+        valid = info["valid"]
+        terminal_values = self.actor_critic.value(self.normalize(key, info["terminal_obs"][key]))
+        self.storage.record_env(reward, terminated, truncated, valid, terminal_values)
+        reward = torch.where(valid, reward, 0.0).to(torch.float64)
+        ended = (terminated | truncated) & valid
+        self._episode_return.add_(reward)
+        self._episode_length.add_(1.0)
+        step_sums = [reward.sum(), valid.sum(dtype=torch.float64), torch.where(ended, self._episode_return, 0.0).sum(),
+                     torch.where(ended, self._episode_length, 0.0).sum(), ended.sum(dtype=torch.float64)]
+        self._rollout_sums.add_(torch.stack(step_sums))
+        restart = ended | ~valid
+        self._episode_return.masked_fill_(restart, 0.0)
+        self._episode_length.masked_fill_(restart, 0.0)
+
+    @torch.no_grad()
+    def compute_returns(self, obs: Obs) -> None:
+        """Fill advantages and returns, bootstrapping from ``obs``, the observation after the last step."""
+        key = self.config.critic_obs_key
+        self.storage.compute_returns(self.actor_critic.value(self.normalize(key, obs[key])))
+
+    def collect(self, env: VecEnv, obs: Obs) -> Obs:
+        """Run one rollout of ``steps_per_env`` steps from ``obs`` and compute its returns.
+
+        Returns:
+            The observation after the last step (the env's live views), to start the next rollout from.
+        """
+        self.storage.clear()
+        for _ in range(self.config.steps_per_env):
+            actions = self.act(obs)
+            obs, reward, terminated, truncated, info = env.step(actions)
+            self.process_env_step(reward, terminated, truncated, info)
+        self.compute_returns(obs)
+        return obs
+
+    # Update ----------------------------------------------------------------------------------------------------
+
+    def update(self) -> dict[str, float]:
+        """PPO epochs over the collected rollout, then the normaliser update.
+
+        Returns:
+            Means over valid samples and mini-batches (all processes): ``loss_surrogate``, ``loss_value``,
+            ``entropy``, ``kl``, ``clip_fraction`` (samples whose ratio left the clip range), ``grad_norm``
+            (before clipping); ``learning_rate`` after the update; and over the rollout's valid transitions (all
+            processes): ``reward_mean`` (before bootstrapping), ``invalid_fraction``, ``action_std_mean`` (at
+            collection), ``episode_return_mean`` and ``episode_length_mean`` (undiscounted, of the valid episodes
+            that ended during the rollouts since the last update; NaN if none).
+        """
+        cfg = self.config
+        batch = self.storage.flat()
+        valid = batch["valid"]
+        advantages = self._normalized_advantages(batch["advantages"], valid) if cfg.normalize_advantage \
+            else batch["advantages"]
+        sample_count = valid.numel()
+        order = torch.stack([torch.randperm(sample_count, generator=self.generator, device=self.device)
+                             for _ in range(cfg.epoch_count)])
+        order = order.view(cfg.epoch_count, cfg.mini_batch_count, sample_count // cfg.mini_batch_count)
+        counts = valid[order].sum(-1, dtype=torch.float32)
+        self.distributed.all_reduce_sum_(counts)
+        counts.clamp_(min=1.0)
+        params = list(self.actor_critic.parameters())
+        sums = torch.zeros(len(_STAT_NAMES), device=self.device)
+        grad_norm_sum = torch.zeros((), device=self.device)
+        for epoch in range(cfg.epoch_count):
+            for batch_index in range(cfg.mini_batch_count):
+                count = counts[epoch, batch_index]
+                loss, mini_sums = self._mini_batch_loss(batch, advantages, order[epoch, batch_index], count)
+                if cfg.desired_kl is not None:
+                    kl_sum = mini_sums[_STAT_NAMES.index("kl")].clone()
+                    self.distributed.all_reduce_sum_(kl_sum)
+                    self._adapt_learning_rate(float(kl_sum / count))
+                self.optimizer.zero_grad(set_to_none=False)
+                loss.backward()
+                self.distributed.all_reduce_gradients_(params)
+                grad_norm_sum += nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                self.optimizer.step()
+                sums += mini_sums
+        for key, normalizer in self.normalizers.items():
+            normalizer.update(self.storage.obs[key], mask=self.storage.valid,
+                              reduce_sum=self.distributed.all_reduce_sum_)
+        self.update_count += 1
+        return self._statistics(sums, counts, grad_norm_sum, batch)
+
+    def _mini_batch_loss(self, batch: Mapping[str, torch.Tensor], advantages: torch.Tensor, index: torch.Tensor,
+                         count: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """This process's share of the mini-batch loss (gradients average to the global one) and its local sums.
+
+        Args:
+            batch: Flat rollout views, see :meth:`RolloutStorage.flat`.
+            advantages: Advantages to use, shape [T·E].
+            index: Rows of the mini-batch, shape [B].
+            count: Valid samples of the mini-batch over all processes, scalar.
+
+        Returns:
+            The loss, scaled by ``world_size / count``, and the sums over valid rows of ``_STAT_NAMES``, shape [5].
+        """
+        cfg = self.config
+        mask = batch["valid"][index]
+
+        def take(name: str, neutral: float = 0.0) -> torch.Tensor:
+            # Gate every input: a NaN in a masked row would reach the weight gradients through 0 · NaN.
+            rows = batch[name][index]
+            return torch.where(mask.view(-1, *([1] * (rows.dim() - 1))), rows, neutral)
+
+        actor_obs = self.normalize(cfg.actor_obs_key, take(f"obs/{cfg.actor_obs_key}"))
+        critic_obs = self.normalize(cfg.critic_obs_key, take(f"obs/{cfg.critic_obs_key}"))
+        mean, std = self.actor_critic.action_mean_std(actor_obs)
+        log_probs = gaussian_log_prob(take("actions"), mean, std)
+        # Gate before exp too: an overflowing ratio of a masked row would turn its zero gradient into NaN.
+        ratio = torch.exp(torch.where(mask, log_probs - take("log_probs"), 0.0))
+        advantage = torch.where(mask, advantages[index], 0.0)
+        surrogate = -torch.min(ratio * advantage, ratio.clamp(1.0 - cfg.clip_ratio, 1.0 + cfg.clip_ratio) * advantage)
+        values = self.actor_critic.value(critic_obs)
+        returns = take("returns")
+        value_loss = (values - returns).square()
+        if cfg.value_clip is not None:
+            values_old = take("values")
+            values_clipped = values_old + (values - values_old).clamp(-cfg.value_clip, cfg.value_clip)
+            value_loss = torch.max(value_loss, (values_clipped - returns).square())
+        entropy = gaussian_entropy(std)
+        per_sample = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+        loss = torch.where(mask, per_sample, 0.0).sum() * (self.distributed.world_size / count)
+        with torch.no_grad():
+            kl = gaussian_kl(take("action_mean"), take("action_std", 1.0), mean, std)
+            clipped = ((ratio - 1.0).abs() > cfg.clip_ratio).float()
+            terms = torch.stack([surrogate, value_loss, entropy, kl, clipped])
+            mini_sums = torch.where(mask, terms, 0.0).sum(-1)
+        return loss, mini_sums
+
+    def _normalized_advantages(self, advantages: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """``(A - mean) / (std + 1e-8)`` over the valid samples of all processes (0 at invalid ones), shape [T·E]."""
+        values = advantages.to(torch.float64)
+        head = torch.stack([valid.sum().to(torch.float64), torch.where(valid, values, 0.0).sum()])
+        self.distributed.all_reduce_sum_(head)
+        mean = head[1] / head[0].clamp(min=1.0)
+        square_sum = torch.where(valid, values - mean, 0.0).square().sum()
+        self.distributed.all_reduce_sum_(square_sum)
+        std = (square_sum / (head[0] - 1.0).clamp(min=1.0)).sqrt()
+        return torch.where(valid, (values - mean) / (std + 1e-8), 0.0).to(advantages.dtype)
+
+    def _adapt_learning_rate(self, kl: float) -> None:
+        """The rsl_rl schedule: /1.5 above ``2 · desired_kl``, x1.5 below ``desired_kl / 2``, within the bounds."""
+        cfg = self.config
+        if kl > 2.0 * cfg.desired_kl:
+            self.learning_rate = max(cfg.learning_rate_min, self.learning_rate / 1.5)
+        elif 0.0 < kl < 0.5 * cfg.desired_kl:
+            self.learning_rate = min(cfg.learning_rate_max, self.learning_rate * 1.5)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate
+
+    def _statistics(self, sums: torch.Tensor, counts: torch.Tensor, grad_norm_sum: torch.Tensor,
+                    batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+        """Reduce the update's and the rollout's sums over the processes and copy them to the host (one sync)."""
+        valid = batch["valid"]
+        std_sum = torch.where(valid.unsqueeze(-1), batch["action_std"], 0.0).sum(dtype=torch.float64)
+        stored = torch.stack([torch.full((), float(valid.numel()), dtype=torch.float64, device=self.device),
+                              valid.sum(dtype=torch.float64), std_sum / self.storage.action_dim])
+        rollout = torch.cat([self._rollout_sums, stored])
+        self._rollout_sums.zero_()
+        self.distributed.all_reduce_sum_(sums)
+        self.distributed.all_reduce_sum_(rollout)
+        means = sums.double() / counts.sum().double()
+        values = torch.cat([means, (grad_norm_sum.double() / counts.numel()).reshape(1), rollout]).tolist()
+        stats = dict(zip(_STAT_NAMES, values[:len(_STAT_NAMES)]))
+        grad_norm_mean, *rollout_values = values[len(_STAT_NAMES):]
+        totals = dict(zip(_ROLLOUT_NAMES, rollout_values))
+        valid_count, episodes = max(totals["valid_count"], 1.0), totals["episode_count"]
+        stats.update(
+            grad_norm=grad_norm_mean,
+            learning_rate=self.learning_rate,
+            reward_mean=totals["reward_sum"] / max(totals["reward_count"], 1.0),
+            invalid_fraction=1.0 - totals["valid_count"] / max(totals["transition_count"], 1.0),
+            episode_return_mean=totals["episode_return_sum"] / episodes if episodes > 0 else math.nan,
+            episode_length_mean=totals["episode_length_sum"] / episodes if episodes > 0 else math.nan,
+            action_std_mean=totals["action_std_sum"] / valid_count,
+        )
+        return stats
+
+    # Checkpoint state ------------------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue bitwise: networks, optimiser, normalisers, generator, schedule, episodes."""
+        return {
+            "actor_critic": self.actor_critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "normalizers": self.normalizers.state_dict(),
+            "generator": self.generator.get_state(),
+            "learning_rate": self.learning_rate,
+            "update_count": self.update_count,
+            "rollout_sums": self._rollout_sums.clone(),
+            "episode_return": self._episode_return.clone(),
+            "episode_length": self._episode_length.clone(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict` (tensors are moved to this learner's device)."""
+        self.actor_critic.load_state_dict(state["actor_critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.normalizers.load_state_dict(state["normalizers"])
+        self.generator.set_state(state["generator"].cpu())
+        self.learning_rate = float(state["learning_rate"])
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate
+        self.update_count = int(state["update_count"])
+        self._rollout_sums.copy_(state["rollout_sums"])
+        self._episode_return.copy_(state["episode_return"])
+        self._episode_length.copy_(state["episode_length"])
