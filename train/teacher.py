@@ -24,13 +24,13 @@ import torch
 import tyro
 import warp as wp
 
-from unitracker import robot
 from unitracker.env import TrackingEnv, teacher_env_config
 from unitracker.kernels.terminations import DoneReason
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.distributed import RankZeroLogger, init_distributed
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
 from unitracker.learn.ppo import PPO, PPOConfig
+from unitracker.learn.runs import plain, progress, sweep_evaluator, synchronize, teacher_layout
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
 from unitracker.motion.library import MotionLibrary
 
@@ -80,12 +80,6 @@ class Args:
     curriculum: Curriculum = Curriculum()
 
 
-def checkpoint_layout(env: TrackingEnv) -> dict[str, str]:
-    """What the teacher's inputs and outputs mean; a checkpoint is only loaded by code that agrees."""
-    return {"obs": json.dumps(env.obs_layout.describe(), sort_keys=True),
-            "actions": ",".join(robot.ACTUATED_JOINT_NAMES), "actor_obs": "teacher", "critic_obs": "critic"}
-
-
 def main(args: Args) -> None:
     # Adam's second moments and the small output layer underflow to denormals, which run ~50x slower on CPUs.
     torch.set_flush_denormal(True)
@@ -110,35 +104,46 @@ def main(args: Args) -> None:
                                args.model, generator=torch.Generator().manual_seed(args.seed), device=device)
     ppo = PPO(actor_critic, env.env_count, dataclasses.replace(args.ppo, seed=args.seed), device=device,
               distributed=context)
-    layout = checkpoint_layout(env)
+    layout = teacher_layout(env.obs_layout)
     start_iteration, penalty_scale = 0, args.curriculum.start
     if args.resume is not None:
-        checkpoint = load_checkpoint(args.resume, layout=layout)
+        resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
+        checkpoint = load_checkpoint(resume, layout=layout)
         ppo.load_state_dict(checkpoint.learner)
         env.load_state_dict(checkpoint.extra["env"])
         start_iteration, penalty_scale = checkpoint.iteration, float(checkpoint.extra["penalty_scale"])
         log.print(f"resumed {args.resume} at iteration {start_iteration}")
     env.set_penalty_scale(penalty_scale)
+    args.run_dir.mkdir(parents=True, exist_ok=True)
     if context.is_main:
-        args.run_dir.mkdir(parents=True, exist_ok=True)
-        (args.run_dir / "config.json").write_text(json.dumps({"args": _plain(args), "env": _plain(config)}, indent=1))
+        (args.run_dir / "config.json").write_text(json.dumps({"args": plain(args), "env": plain(config)}, indent=1))
+
+    def checkpoint_path(rank: int) -> Path:
+        # Rank 0's file is the run's checkpoint; other ranks keep their own env state (their envs differ) beside it.
+        return args.run_dir / ("checkpoint.pt" if rank == 0 else f"checkpoint.rank{rank}.pt")
 
     def save(iteration: int) -> None:
-        if context.is_main:
-            save_checkpoint(args.run_dir / "checkpoint.pt", iteration=iteration, learner=ppo.state_dict(),
-                            layout=layout, config={"args": _plain(args), "env": _plain(config)},
-                            extra={"env": env.state_dict(), "penalty_scale": penalty_scale})
+        save_checkpoint(checkpoint_path(context.rank), iteration=iteration, learner=ppo.state_dict(), layout=layout,
+                        config={"args": plain(args), "env": plain(config)},
+                        extra={"env": env.state_dict(), "penalty_scale": penalty_scale})
 
-    evaluate = _evaluator(args, env, library, ppo) if args.eval_every > 0 and context.is_main else None
+    evaluate = None
+    if args.eval_every > 0 and context.is_main:
+        evaluate = sweep_evaluator(env, library, args.eval_clips)
     term_names = env.reward_term_names
     reasons = [r for r in DoneReason if r != DoneReason.NONE]
     wall_start, iteration_s = time.perf_counter(), 0.0
     obs = env.obs
     iteration = start_iteration
-    for iteration in _progress(range(start_iteration, args.iterations), context.is_main):
-        if args.time_budget_s is not None and time.perf_counter() - wall_start + iteration_s > args.time_budget_s:
-            log.print(f"time budget reached at iteration {iteration}")
-            break
+    for iteration in progress(range(start_iteration, args.iterations), enabled=context.is_main, desc="teacher"):
+        if args.time_budget_s is not None:
+            # Every rank must stop at the same iteration, or the others would wait in a collective forever.
+            over = torch.tensor(float(time.perf_counter() - wall_start + iteration_s > args.time_budget_s),
+                                device=device)
+            context.all_reduce_sum_(over)
+            if over.item() > 0:
+                log.print(f"time budget reached at iteration {iteration}")
+                break
         t0 = time.perf_counter()
         term_sum = torch.zeros(len(term_names), device=device)
         reason_count = torch.zeros(len(reasons), device=device)
@@ -149,12 +154,12 @@ def main(args: Args) -> None:
             term_sum += info["reward_terms"].sum(dim=0)
             reason_count += torch.stack([((info["done_reason"] & int(r)) != 0).sum() for r in reasons])
         ppo.compute_returns(obs)
-        _sync(device)
+        synchronize(device)
         t1 = time.perf_counter()
         stats = ppo.update()
         env.apply_randomization()
         env.sampler.update()
-        _sync(device)
+        synchronize(device)
         t2 = time.perf_counter()
         iteration_s = t2 - t0
 
@@ -174,7 +179,7 @@ def main(args: Args) -> None:
         scalars |= {"perf/samples_per_s": samples / (t2 - t0), "perf/collect_samples_per_s": samples / (t1 - t0),
                     "perf/learn_samples_per_s": samples / (t2 - t1), "curriculum/penalty_scale": penalty_scale}
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
-            scalars |= evaluate()
+            scalars |= evaluate("eval", ppo.act_inference)
         log.scalars(scalars, iteration + 1)
         if (iteration + 1) % args.save_every == 0:
             save(iteration + 1)
@@ -183,55 +188,6 @@ def main(args: Args) -> None:
     log.print(json.dumps({"iteration": iteration, "wall_s": time.perf_counter() - wall_start,
                           "penalty_scale": penalty_scale}))
     log.close()
-
-
-def _evaluator(args: Args, train_env: TrackingEnv, library: MotionLibrary, ppo: PPO):
-    """A sweep over the first ``eval_clips`` train clips on a separate deterministic env."""
-    from unitracker.eval.metrics import summarize
-    from unitracker.eval.sweep import evaluation_config, sweep
-
-    count = min(args.eval_clips, library.clip_count)
-    max_frames = int(library.clip_frame_count.numpy()[:count].max())
-    env = TrackingEnv(evaluation_config(train_env.config, count, max_frames=max_frames), library,
-                      device=str(train_env.device))
-
-    def policy(obs):
-        return ppo.act_inference(obs)
-
-    def run() -> dict[str, float]:
-        summary = summarize(sweep(env, list(range(count)), policy))
-        return {"eval/success_rate": summary.success_rate, "eval/mpkpe_mm": summary.mpkpe_mm,
-                "eval/vel_dist": summary.vel_dist, "eval/acc_dist": summary.acc_dist}
-
-    return run
-
-
-def _progress(iterable, enabled: bool):
-    if not enabled:
-        return iterable
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return iterable
-    return tqdm(iterable, desc="teacher", unit="it")
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def _plain(value):
-    """A config as plain data for JSON and checkpoints."""
-    if dataclasses.is_dataclass(value):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    if hasattr(value, "value") and not isinstance(value, (int, float, str, bool)):
-        return value.value
-    return value
 
 
 if __name__ == "__main__":

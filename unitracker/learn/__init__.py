@@ -1,5 +1,5 @@
 """Learners and their parts: actor-critic networks, observation normaliser, rollout storage, PPO, checkpoints,
-data parallelism.
+data parallelism; the CVAE and MLP students and their online DAgger.
 
 Imports torch; ``import unitracker`` does not import this package.
 """
@@ -11,6 +11,8 @@ from unitracker.learn.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from unitracker.learn.cvae import CVAE, CVAEConfig
+from unitracker.learn.dagger import DAgger, DAggerConfig
 from unitracker.learn.distributed import DistributedContext, RankZeroLogger, destroy_distributed, init_distributed
 from unitracker.learn.models import (
     ActorCritic,
@@ -23,9 +25,18 @@ from unitracker.learn.models import (
 from unitracker.learn.normalizer import ObsNormalizer
 from unitracker.learn.ppo import PPO, PPOConfig, Policy, VecEnv
 from unitracker.learn.storage import RolloutStorage
+from unitracker.learn.student import DeployableStudent, MLPStudent, MLPStudentConfig, StudentArch
 
 __all__ = [
+    "CVAE",
     "PPO",
+    "CVAEConfig",
+    "DAgger",
+    "DAggerConfig",
+    "DeployableStudent",
+    "MLPStudent",
+    "MLPStudentConfig",
+    "StudentArch",
     "ActorCritic",
     "ActorCriticConfig",
     "Checkpoint",

@@ -1,0 +1,175 @@
+"""train/student.py end to end at a tiny size: a random teacher checkpoint, a run, a resume from its checkpoint."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from unitracker import robot
+from unitracker.kernels.observations import ObsLayout
+from unitracker.learn import PPO, ActorCritic, ActorCriticConfig, PPOConfig, load_checkpoint, save_checkpoint
+from unitracker.learn.runs import load_student, plain, teacher_layout
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--save-every", "1",
+        "--eval-clips", "1", "--dagger.steps-per-env", "8", "--dagger.epoch-count", "2",
+        "--dagger.mini-batch-count", "2"]
+TINY_CVAE = ["--latent-dim", "8", "--kl-weight", "0.05", "--encoder-hidden-dims", "32", "--prior-hidden-dims", "32",
+             "--decoder-hidden-dims", "32"]
+
+
+def import_script(name: str):
+    """A train/ script as a module (the scripts import each other by name, as when run from train/)."""
+    import importlib
+
+    sys.path.insert(0, str(REPO / "train"))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(REPO / "train"))
+
+
+@pytest.fixture(scope="module")
+def teacher_module():
+    return import_script("teacher")
+
+
+@pytest.fixture(scope="module")
+def student_module():
+    return import_script("student")
+
+
+def write_random_teacher(teacher_module, path: Path) -> Path:
+    """A teacher checkpoint as train/teacher.py writes it, with an untrained tiny ActorCritic."""
+    layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+    args = teacher_module.Args(device="cpu", env_count=8, model=ActorCriticConfig(actor_hidden_dims=(32,),
+                                                                                  critic_hidden_dims=(32,)),
+                               ppo=PPOConfig(steps_per_env=4, mini_batch_count=2))
+    model = ActorCritic(layout.teacher_size, layout.critic_size, len(robot.ACTUATED_JOINT_NAMES), args.model,
+                        generator=torch.Generator().manual_seed(3))
+    ppo = PPO(model, args.env_count, args.ppo, device="cpu")
+    return save_checkpoint(path, iteration=10, learner=ppo.state_dict(),
+                           layout=teacher_layout(layout), config={"args": plain(args)})
+
+
+def run_script(*flags: str) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, str(REPO / "train" / "student.py"), *flags], capture_output=True,
+                            text=True, check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return result
+
+
+def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
+    teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
+    run_dir = tmp_path / "cvae"
+    layout = {"layout": "unused"}  # the student's layout is checked below through the script's own resume
+
+    first = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "2",
+                       "--eval-every", "2")
+    lines = [json.loads(line) for line in first.stdout.splitlines() if line.startswith("{")]
+    evaluation = next(line for line in lines if "eval/success_rate" in line)
+    assert evaluation["iteration"] == 2
+    assert 0.0 <= evaluation["eval/success_rate"] <= 1.0 and 0.0 <= evaluation["eval_teacher/success_rate"] <= 1.0
+    assert lines[-1]["iteration"] == 2 and lines[-1]["loss_action"] >= 0.0
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["args"]["arch"] == "cvae" and config["args"]["cvae"]["latent_dim"] == 8
+    assert config["args"]["cvae"]["kl_weight"] == 0.05
+    assert config["env"]["obs"]["noise_level"] == 0 and config["env"]["randomization"]["dynamics"]
+    assert list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+
+    checkpoint_path = run_dir / "checkpoint.pt"
+    raw = torch.load(checkpoint_path, weights_only=True)
+    assert raw["iteration"] == 2 and raw["layout"]["arch"] == "cvae"
+    assert {"env", "teacher_digest"} <= raw["extra"].keys() and "sampler" in raw["extra"]["env"]
+    assert raw["learner"]["update_count"] == 2
+    network_after_two = {k: v.clone() for k, v in raw["learner"]["network"].items()}
+    assert network_after_two["prior.mean.weight"].shape[0] == 8
+    with pytest.raises(Exception, match="another layout"):
+        load_checkpoint(checkpoint_path, layout=layout)
+
+    # The evaluator's loader rebuilds the deployed student (prior mean) from the checkpoint alone.
+    student = load_student(checkpoint_path, ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5),
+                           "cpu")
+    student_obs = torch.randn(3, student.normalizer.mean.shape[0], generator=torch.Generator().manual_seed(0))
+    action = student(student_obs)
+    assert action.shape == (3, len(robot.ACTUATED_JOINT_NAMES)) and torch.isfinite(action).all()
+    assert torch.equal(action, student(student_obs))
+
+    resumed = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "3",
+                         "--eval-every", "0", "--resume", str(checkpoint_path))
+    assert "resumed" in resumed.stdout and "at iteration 2" in resumed.stdout
+    raw = torch.load(checkpoint_path, weights_only=True)
+    assert raw["iteration"] == 3 and raw["learner"]["update_count"] == 3
+    assert not torch.equal(raw["learner"]["network"]["decoder.0.weight"], network_after_two["decoder.0.weight"])
+
+
+def parse(student_module, *flags: str):
+    import tyro
+
+    return tyro.cli(student_module.Args, config=(tyro.conf.EnumChoicesFromValues,), args=list(flags))
+
+
+def assert_states_equal(a, b, where: str = "state") -> None:
+    if isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_states_equal(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, (list, tuple)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_states_equal(x, y, f"{where}[{i}]")
+    elif hasattr(a, "shape"):  # NumPy arrays of the env state
+        assert a.shape == b.shape and (a == b).all(), where
+    else:
+        assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), where
+
+
+def test_a_resumed_run_continues_bitwise(tmp_path, teacher_module, student_module):
+    """In process (cheaper than three subprocesses): 2 iterations straight equal 1 + a resume for 1 more, with the
+    randomness of every kind in use (sampled rollout latent, teacher mixing, dynamics randomisation, noise)."""
+    teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
+    flags = [*TINY, *TINY_CVAE, "--teacher", str(teacher), "--eval-every", "0", "--rollout-latent", "prior-sample",
+             "--dagger.teacher-mix-start", "0.5", "--noise-level", "1"]
+    student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "a"), "--iterations", "2"))
+    student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "b"), "--iterations", "1"))
+    student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "b"), "--iterations", "2",
+                              "--resume", str(tmp_path / "b" / "checkpoint.pt")))
+    a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)
+    assert a["iteration"] == b["iteration"] == 2
+    assert_states_equal(a["learner"], b["learner"], "learner")
+    assert_states_equal(a["extra"], b["extra"], "extra")
+
+
+def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
+    teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
+    run_dir = tmp_path / "mlp"
+    student_module.main(parse(student_module, *TINY, "--arch", "mlp", "--mlp.hidden-dims", "32", "--future-count",
+                              "1", "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "1",
+                              "--eval-every", "0"))
+    raw = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    layout = json.loads(raw["layout"]["obs"])
+    assert raw["layout"]["arch"] == "mlp" and layout["future_count"] == 1
+    assert raw["learner"]["network"]["mlp.0.weight"].shape[1] == layout["student"]
+    assert "teacher" not in {key.split(".")[0] for key in raw["learner"]["normalizers"]}
+
+
+def test_each_ablation_is_one_command_with_its_own_run_dir(student_module):
+    commands = [[], ["--arch", "mlp"], ["--latent-dim", "32"], ["--future-count", "10"], ["--kl-weight", "0.01"],
+                ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"]]
+    parsed = [parse(student_module, *command) for command in commands]
+    default = parsed[0]
+    assert default.arch == student_module.StudentArch.CVAE and default.cvae.latent_dim == 64
+    assert default.cvae.kl_weight == 0.1 and default.future_count == 5 and default.history_length == 25
+    assert parsed[2].cvae.latent_dim == 32 and parsed[3].future_count == 10 and parsed[4].cvae.kl_weight == 0.01
+    run_dirs = [student_module.default_run_dir(args) for args in parsed]
+    assert len(set(run_dirs)) == len(run_dirs)
+    assert run_dirs[0] == Path("runs/student/cvae_latent64_future5_kl0.1_noise0")

@@ -1,0 +1,157 @@
+"""What the training scripts share: checkpoint layouts, the frozen teacher, periodic evaluation, small run helpers."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+
+from unitracker import robot
+
+__all__ = [
+    "load_student",
+    "load_teacher",
+    "plain",
+    "progress",
+    "student_layout",
+    "sweep_evaluator",
+    "synchronize",
+    "teacher_layout",
+]
+
+
+def teacher_layout(obs_layout) -> dict[str, str]:
+    """What a teacher checkpoint's inputs and outputs mean (its oracle and critic observations; the student's
+    history and future windows do not enter them, so students of any window can load the same teacher)."""
+    sizes = {"teacher": obs_layout.teacher_size, "critic": obs_layout.critic_size,
+             "body_count": obs_layout.body_count, "joint_count": obs_layout.joint_count}
+    return {"obs": json.dumps(sizes, sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
+            "actor_obs": "teacher", "critic_obs": "critic"}
+
+
+def student_layout(obs_layout, arch) -> dict[str, str]:
+    """What a student checkpoint's inputs and outputs mean (all windows included: they shape its input)."""
+    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
+            "arch": arch.value, "teacher_obs": "teacher", "student_obs": "student"}
+
+
+def _config(cls, values: dict):
+    """A frozen config dataclass from checkpoint plain data (lists back to tuples)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names})
+
+
+def load_student(path: Path, obs_layout, device: torch.device | str):
+    """The deployable student of a ``train/student.py`` checkpoint: ``forward(student_obs) -> action``.
+
+    The CVAE acts through its prior mean (deterministic); the MLP baseline directly.
+    """
+    from unitracker.learn.checkpoint import load_checkpoint
+    from unitracker.learn.cvae import CVAEConfig
+    from unitracker.learn.normalizer import ObsNormalizer
+    from unitracker.learn.student import DeployableStudent, MLPStudentConfig, StudentArch, build_student_network
+
+    arch = StudentArch(torch.load(path, map_location="cpu", weights_only=True)["layout"]["arch"])
+    checkpoint = load_checkpoint(path, layout=student_layout(obs_layout, arch), restore_global_rng=False)
+    args = checkpoint.config["args"]
+    network = build_student_network(
+        arch, teacher_obs_dim=obs_layout.teacher_size, student_obs_dim=obs_layout.student_size,
+        proprio_dim=obs_layout.history_length * obs_layout.proprio_size, action_dim=obs_layout.joint_count,
+        cvae=_config(CVAEConfig, args["cvae"]), mlp=_config(MLPStudentConfig, args["mlp"]),
+        generator=torch.Generator(), device=device)
+    normalized = any(key.startswith("student.") for key in checkpoint.learner["normalizers"])
+    normalizer = ObsNormalizer(obs_layout.student_size, clip=args["dagger"]["obs_clip"], device=device) \
+        if normalized else None
+    student = DeployableStudent(network, normalizer)
+    student.load_learner_state(checkpoint.learner)
+    return student.eval()
+
+
+def load_teacher(path: Path, obs_layout, device: torch.device | str):
+    """The frozen PPO teacher of a ``train/teacher.py`` checkpoint, and a digest of its weights and normalisers.
+
+    Only the actor-critic and the normalisers are loaded, into a PPO of one env: ``act_inference`` (the action
+    mean on the normalised oracle observation) needs nothing else, and the optimiser and episode buffers of the
+    teacher's run are sized for its env count.
+
+    Returns:
+        ``(ppo, digest)``: act with ``ppo.act_inference(obs)``.
+    """
+    from unitracker.learn.checkpoint import load_checkpoint
+    from unitracker.learn.models import ActorCritic, ActorCriticConfig
+    from unitracker.learn.ppo import PPO, PPOConfig
+
+    checkpoint = load_checkpoint(path, layout=teacher_layout(obs_layout), restore_global_rng=False)
+    args = checkpoint.config["args"]
+    model = _config(ActorCriticConfig, args["model"])
+    ppo_config = dataclasses.replace(_config(PPOConfig, args["ppo"]), steps_per_env=1, mini_batch_count=1)
+    actor_critic = ActorCritic(obs_layout.teacher_size, obs_layout.critic_size, obs_layout.joint_count, model,
+                               generator=torch.Generator(), device=device)
+    teacher = PPO(actor_critic, 1, ppo_config, device=device)
+    teacher.actor_critic.load_state_dict(checkpoint.learner["actor_critic"])
+    teacher.normalizers.load_state_dict(checkpoint.learner["normalizers"])
+    teacher.actor_critic.eval().requires_grad_(False)
+    teacher.normalizers.eval()
+    digest = hashlib.sha256()
+    for part in ("actor_critic", "normalizers"):
+        for name, tensor in sorted(checkpoint.learner[part].items()):
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return teacher, digest.hexdigest()
+
+
+def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0):
+    """Periodic evaluation: the first ``clip_count`` clips of ``library`` on a separate deterministic env.
+
+    Returns:
+        ``run(prefix, policy) -> {f"{prefix}/success_rate", .../mpkpe_mm, .../vel_dist, .../acc_dist}``.
+    """
+    from unitracker.env import TrackingEnv
+    from unitracker.eval.metrics import summarize
+    from unitracker.eval.sweep import evaluation_config, sweep
+
+    count = min(clip_count, library.clip_count)
+    max_frames = int(library.clip_frame_count.numpy()[:count].max())
+    env = TrackingEnv(evaluation_config(train_env.config, count, max_frames=max_frames, noise_level=noise_level),
+                      library, device=str(train_env.device))
+
+    def run(prefix: str, policy) -> dict[str, float]:
+        summary = summarize(sweep(env, list(range(count)), policy))
+        return {f"{prefix}/success_rate": summary.success_rate, f"{prefix}/mpkpe_mm": summary.mpkpe_mm,
+                f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist}
+
+    return run
+
+
+def progress(iterable, *, enabled: bool, desc: str):
+    """A tqdm progress bar over ``iterable`` when enabled and tqdm is installed."""
+    if not enabled:
+        return iterable
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return iterable
+    return tqdm(iterable, desc=desc, unit="it")
+
+
+def synchronize(device: torch.device) -> None:
+    """Wait for the device (so wall times measure finished work)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def plain(value):
+    """A configuration as plain data (dicts, lists, scalars, strings) for JSON files and checkpoints."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, enum.Enum):
+        return value.value
+    return value
