@@ -1,5 +1,6 @@
 """Export a deployable policy to ONNX, with its observation and actuation contract in the file.
 
+    python train/export.py --checkpoint runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt
     python train/export.py --module runs/student/student_module.pt --out out/policy.onnx
     python train/export.py --random-hidden 1024 512 256 --out out/random.onnx     # pipeline and timing checks
 
@@ -25,6 +26,9 @@ import tyro
 
 @dataclass(frozen=True)
 class Args:
+    checkpoint: Path | None = None
+    """A ``train/student.py`` checkpoint: the deployed student (prior mean for the CVAE) with the windows, gains and
+    action settings of its training env (the flags below are then ignored)."""
     module: Path | None = None
     """The student as a torch file: TorchScript (``torch.jit.save``) or a whole pickled ``nn.Module``
     (``torch.save(module)``; only load files you trust). Its ``forward(obs [N, D]) -> action [N, 23]`` holds the
@@ -89,6 +93,12 @@ def main(args: Args) -> None:
     from unitracker.env.config import student_env_config
     from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx, parity_error
 
+    if args.checkpoint is not None:
+        env = torch.load(args.checkpoint, map_location="cpu", weights_only=True)["config"]["env"]
+        args = dataclasses.replace(args, history_length=env["obs"]["history_length"],
+                                   future_count=env["reference"]["future_count"], gain_scale=env["sim"]["gain_scale"],
+                                   action_clip=env["action"]["clip"],
+                                   action_scale_multiplier=env["action"]["scale_multiplier"])
     base = student_env_config(1)
     config = dataclasses.replace(
         base,
@@ -98,12 +108,19 @@ def main(args: Args) -> None:
         action=dataclasses.replace(base.action, clip=args.action_clip, scale_multiplier=args.action_scale_multiplier),
     )
     contract = contract_from_env_config(config)
-    if args.module is not None:
+    if args.checkpoint is not None:
+        from unitracker.kernels.observations import ObsLayout
+        from unitracker.learn.runs import load_student
+
+        layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), args.history_length,
+                           args.future_count)
+        policy = load_student(args.checkpoint, layout, "cpu")
+    elif args.module is not None:
         policy = load_module(args.module)
     elif args.random_hidden:
         policy = random_mlp(contract.obs_size, args.random_hidden, len(robot.ACTUATED_JOINT_NAMES), args.seed)
     else:
-        raise SystemExit("give --module (the trained student) or --random-hidden")
+        raise SystemExit("give --checkpoint or --module (the trained student), or --random-hidden")
 
     path = export_policy_onnx(policy, args.out, contract)
     loaded = load_policy_onnx(path)

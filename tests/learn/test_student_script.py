@@ -102,6 +102,12 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert action.shape == (3, len(robot.ACTUATED_JOINT_NAMES)) and torch.isfinite(action).all()
     assert torch.equal(action, student(student_obs))
 
+    exported = subprocess.run([sys.executable, str(REPO / "train" / "export.py"), "--checkpoint", str(checkpoint_path),
+                               "--out", str(tmp_path / "student.onnx"), "--check-count", "16"], capture_output=True,
+                              text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    assert exported.returncode == 0, exported.stderr[-4000:]
+    assert json.loads(exported.stdout.splitlines()[-1])["parity_max_abs"] <= 1e-5
+
     resumed = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "3",
                          "--eval-every", "0", "--resume", str(checkpoint_path))
     assert "resumed" in resumed.stdout and "at iteration 2" in resumed.stdout
