@@ -191,8 +191,9 @@ def main(args: Args) -> None:
             results = [measure_reference(args, n, library) for n in args.num_envs]
             for r in results:
                 print(json.dumps(r))
-    print(json.dumps({"device": str(device), "mode": args.mode, "solver": args.sim.solver_settings(),
-                      "results": results}))
+    gain_scale = args.gain_scale if args.mode == "physics" else args.sim.gain_scale
+    settings = dataclasses.replace(args.sim, gain_scale=gain_scale).solver_settings()
+    print(json.dumps({"device": str(device), "mode": args.mode, "solver": settings, "results": results}))
 
 
 if __name__ == "__main__":
