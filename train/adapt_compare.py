@@ -1,0 +1,127 @@
+"""The paper's fast-adaptation figure: adaptation on the frozen student against training from scratch.
+
+    python train/adapt_compare.py --adapt-dir runs/adapt/residual_proc-jump-003 \
+        --scratch-dir runs/adapt/scratch_proc-jump-003                          # plot two finished runs
+    python train/adapt_compare.py --train --adapt.student runs/student/<run>/checkpoint.pt \
+        --adapt.clips proc/jump/003 --adapt.device cuda --adapt.iterations 300  # train both, then plot
+
+Reads the TensorBoard logs of an adaptation run of ``train/adapt.py`` and of a ``--from-scratch`` run (same clips,
+observations and reward) and plots the mean episode length and the mean undiscounted episode return of the training
+rollouts against the PPO iteration and against the accumulated training wall time (``perf/train_wall_s``: collection
+and update, evaluation sweeps excluded, carried over resumes), as one PNG. With ``--train`` it first runs both
+trainings in this process from the ``--adapt.*`` flags (the baseline with ``--from-scratch`` and its own run
+directory). The last line printed is JSON with, per run, the iterations logged and the last values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+import adapt
+
+_LENGTH, _RETURN, _WALL = "ppo/episode_length_mean", "ppo/episode_return_mean", "perf/train_wall_s"
+
+
+@dataclass(frozen=True)
+class Args:
+    adapt_dir: Path = Path("runs/adapt/compare/residual")
+    """Run directory of the adaptation run (its ``tensorboard/`` is read)."""
+    scratch_dir: Path = Path("runs/adapt/compare/scratch")
+    """Run directory of the from-scratch run."""
+    out: Path = Path("out/adapt_compare.png")
+    """The figure."""
+    train: bool = False
+    """Run both trainings first (``--adapt.*`` flags; run directories ``--adapt-dir`` and ``--scratch-dir``)."""
+    adapt: adapt.Args = adapt.Args()
+    """Settings of both trainings with ``--train`` (``run_dir`` and ``from_scratch`` are set per run)."""
+
+
+def read_scalars(run_dir: Path, tags: tuple[str, ...]) -> dict[str, dict[int, float]]:
+    """``{tag: {iteration: value}}`` from a run's TensorBoard logs (all event files; a step logged twice, as after
+    a resume from an older checkpoint, keeps its last value).
+
+    Raises:
+        FileNotFoundError: if the run has no TensorBoard logs.
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    log_dir = run_dir / "tensorboard"
+    files = sorted(log_dir.glob("events.out.tfevents.*"))
+    if not files:
+        raise FileNotFoundError(f"no TensorBoard logs under {log_dir}")
+    series: dict[str, dict[int, float]] = {tag: {} for tag in tags}
+    for file in files:
+        accumulator = EventAccumulator(str(file), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        available = set(accumulator.Tags()["scalars"])
+        for tag in tags:
+            if tag in available:
+                series[tag].update((event.step, event.value) for event in accumulator.Scalars(tag))
+    return series
+
+
+def curves(series: dict[str, dict[int, float]], tag: str) -> tuple[list[int], list[float], list[float]]:
+    """``(iterations, wall times [s], values)`` of ``tag`` at the iterations where it is finite (the episode
+    statistics are NaN in iterations in which no episode ended)."""
+    values, wall = series[tag], series[_WALL]
+    steps = [step for step in sorted(values) if math.isfinite(values[step]) and step in wall]
+    return steps, [wall[step] for step in steps], [values[step] for step in steps]
+
+
+def plot(path: Path, runs: dict[str, dict[str, dict[int, float]]], title: str) -> Path:
+    """Episode length and return (rows) against iterations and wall time (columns), one line per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(10.0, 7.0), sharex="col")
+    for row, (tag, label) in enumerate(((_LENGTH, "episode length [steps]"), (_RETURN, "episode return"))):
+        for name, series in runs.items():
+            steps, wall, values = curves(series, tag)
+            axes[row, 0].plot(steps, values, label=name)
+            axes[row, 1].plot(wall, values, label=name)
+        axes[row, 0].set_ylabel(label)
+    axes[1, 0].set_xlabel("PPO iteration")
+    axes[1, 1].set_xlabel("training wall time [s]")
+    for axis in axes.flat:
+        axis.grid(alpha=0.3)
+    axes[0, 0].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(args: Args) -> None:
+    if args.train:
+        adapt.main(dataclasses.replace(args.adapt, run_dir=args.adapt_dir, from_scratch=False))
+        adapt.main(dataclasses.replace(args.adapt, run_dir=args.scratch_dir, from_scratch=True))
+    runs = {"fast adaptation (residual on the student)": args.adapt_dir, "from scratch": args.scratch_dir}
+    series = {name: read_scalars(run_dir, (_LENGTH, _RETURN, _WALL)) for name, run_dir in runs.items()}
+    config_path = args.adapt_dir / "config.json"
+    clips = json.loads(config_path.read_text())["clips"] if config_path.exists() else []
+    title = "Fast adaptation against training from scratch"
+    if clips:
+        title += f" on {', '.join(clips[:3])}{' ...' if len(clips) > 3 else ''}"
+    print(f"wrote {plot(args.out, series, title)}")
+    summary = {}
+    for name, values in series.items():
+        steps = sorted(values[_WALL])
+        last = {tag: (curves(values, tag)[2] or [None])[-1] for tag in (_LENGTH, _RETURN)}
+        summary[name] = {"iterations": steps[-1] if steps else 0,
+                         "train_wall_s": values[_WALL][steps[-1]] if steps else None,
+                         "episode_length_mean": last[_LENGTH], "episode_return_mean": last[_RETURN]}
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
