@@ -75,7 +75,7 @@ class PPOConfig:
     desired_kl: float | None = 0.01
     """Target mean KL per mini-batch of the adaptive learning rate; ``None``: fixed learning rate."""
     max_grad_norm: float = 1.0
-    """Bound of the global gradient L2 norm."""
+    """Bound of the gradient L2 norm, applied to the policy's and the critic's parameters separately."""
     normalize_advantage: bool = True
     """Standardise the advantages over the rollout's valid samples (all processes) before the epochs."""
     normalize_obs: bool = True
@@ -260,6 +260,7 @@ class PPO:
         self.distributed.all_reduce_sum_(counts)
         counts.clamp_(min=1.0)
         params = list(self.actor_critic.parameters())
+        groups = self._gradient_groups()
         sums = torch.zeros(len(_STAT_NAMES), device=self.device)
         grad_norm_sum = torch.zeros((), device=self.device)
         for epoch in range(cfg.epoch_count):
@@ -273,7 +274,8 @@ class PPO:
                 self.optimizer.zero_grad(set_to_none=False)
                 loss.backward()
                 self.distributed.all_reduce_gradients_(params)
-                grad_norm_sum += nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                norms = [nn.utils.clip_grad_norm_(group, cfg.max_grad_norm) for group in groups]
+                grad_norm_sum += torch.linalg.vector_norm(torch.stack(norms))
                 self.optimizer.step()
                 sums += mini_sums
         for key, normalizer in self.normalizers.items():
@@ -281,6 +283,15 @@ class PPO:
                               reduce_sum=self.distributed.all_reduce_sum_)
         self.update_count += 1
         return self._statistics(sums, counts, grad_norm_sum, batch)
+
+    def _gradient_groups(self) -> list[list[nn.Parameter]]:
+        """The critic's parameters (names starting with ``critic``) and all others, clipped separately: on returns
+        of hundreds the value gradient is thousands of times the policy's, and one global norm would shrink every
+        policy step by that factor."""
+        critic, actor = [], []
+        for name, parameter in self.actor_critic.named_parameters():
+            (critic if name.startswith("critic") else actor).append(parameter)
+        return [group for group in (actor, critic) if group]
 
     def _mini_batch_loss(self, batch: Mapping[str, torch.Tensor], advantages: torch.Tensor, index: torch.Tensor,
                          count: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
