@@ -31,12 +31,20 @@ import warp as wp
 
 from unitracker import robot
 from unitracker.env import TrackingEnv, student_env_config, teacher_env_config
-from unitracker.kernels.terminations import DoneReason
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
 from unitracker.learn.distributed import RankZeroLogger, init_distributed
-from unitracker.learn.runs import load_teacher, plain, progress, student_layout, sweep_evaluator, synchronize
+from unitracker.learn.runs import (
+    RolloutTally,
+    budget_exhausted,
+    load_teacher,
+    plain,
+    progress,
+    student_layout,
+    sweep_evaluator,
+    synchronize,
+)
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
 from unitracker.motion.library import MotionLibrary
@@ -152,24 +160,20 @@ def main(args: Args) -> None:
     if args.eval_every > 0 and context.is_main:
         evaluate = sweep_evaluator(env, library, args.eval_clips, noise_level=args.noise_level)
     teacher_scored = False
-    term_names = env.reward_term_names
-    reasons = [r for r in DoneReason if r != DoneReason.NONE]
+    tally = RolloutTally(env.reward_term_names, device)
     wall_start, iteration_s = time.perf_counter(), 0.0
     obs = env.obs
     iteration = start_iteration
     for iteration in progress(range(start_iteration, args.iterations), enabled=context.is_main, desc="student"):
-        if args.time_budget_s is not None and time.perf_counter() - wall_start + iteration_s > args.time_budget_s:
+        if budget_exhausted(context, wall_start, iteration_s, args.time_budget_s):
             log.print(f"time budget reached at iteration {iteration}")
             break
         t0 = time.perf_counter()
-        term_sum = torch.zeros(len(term_names), device=device)
-        reason_count = torch.zeros(len(reasons), device=device)
         dagger.storage.clear()
         for _ in range(args.dagger.steps_per_env):
             obs, reward, terminated, truncated, info = env.step(dagger.act(obs))
             dagger.process_env_step(reward, terminated, truncated, info)
-            term_sum += info["reward_terms"].sum(dim=0)
-            reason_count += torch.stack([((info["done_reason"] & int(r)) != 0).sum() for r in reasons])
+            tally.add(info)
         synchronize(device)
         t1 = time.perf_counter()
         stats = dagger.update()
@@ -180,8 +184,7 @@ def main(args: Args) -> None:
         iteration_s = t2 - t0
 
         samples = args.dagger.steps_per_env * env.env_count * context.world_size
-        scalars = {f"reward/{n}": v / samples for n, v in zip(term_names, term_sum.tolist())}
-        scalars |= {f"done/{r.name.lower()}": v / samples for r, v in zip(reasons, reason_count.tolist())}
+        scalars = tally.scalars(samples)
         scalars |= {f"dagger/{k}": v for k, v in stats.items()}
         scalars |= {"perf/samples_per_s": samples / (t2 - t0), "perf/collect_samples_per_s": samples / (t1 - t0),
                     "perf/learn_samples_per_s": samples / (t2 - t1)}

@@ -25,12 +25,19 @@ import tyro
 import warp as wp
 
 from unitracker.env import TrackingEnv, teacher_env_config
-from unitracker.kernels.terminations import DoneReason
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.distributed import RankZeroLogger, init_distributed
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
 from unitracker.learn.ppo import PPO, PPOConfig
-from unitracker.learn.runs import plain, progress, sweep_evaluator, synchronize, teacher_layout
+from unitracker.learn.runs import (
+    RolloutTally,
+    budget_exhausted,
+    plain,
+    progress,
+    sweep_evaluator,
+    synchronize,
+    teacher_layout,
+)
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
 from unitracker.motion.library import MotionLibrary
 
@@ -130,29 +137,20 @@ def main(args: Args) -> None:
     evaluate = None
     if args.eval_every > 0 and context.is_main:
         evaluate = sweep_evaluator(env, library, args.eval_clips)
-    term_names = env.reward_term_names
-    reasons = [r for r in DoneReason if r != DoneReason.NONE]
+    tally = RolloutTally(env.reward_term_names, device)
     wall_start, iteration_s = time.perf_counter(), 0.0
     obs = env.obs
     iteration = start_iteration
     for iteration in progress(range(start_iteration, args.iterations), enabled=context.is_main, desc="teacher"):
-        if args.time_budget_s is not None:
-            # Every rank must stop at the same iteration, or the others would wait in a collective forever.
-            over = torch.tensor(float(time.perf_counter() - wall_start + iteration_s > args.time_budget_s),
-                                device=device)
-            context.all_reduce_sum_(over)
-            if over.item() > 0:
-                log.print(f"time budget reached at iteration {iteration}")
-                break
+        if budget_exhausted(context, wall_start, iteration_s, args.time_budget_s):
+            log.print(f"time budget reached at iteration {iteration}")
+            break
         t0 = time.perf_counter()
-        term_sum = torch.zeros(len(term_names), device=device)
-        reason_count = torch.zeros(len(reasons), device=device)
         ppo.storage.clear()
         for _ in range(args.ppo.steps_per_env):
             obs, reward, terminated, truncated, info = env.step(ppo.act(obs))
             ppo.process_env_step(reward, terminated, truncated, info)
-            term_sum += info["reward_terms"].sum(dim=0)
-            reason_count += torch.stack([((info["done_reason"] & int(r)) != 0).sum() for r in reasons])
+            tally.add(info)
         ppo.compute_returns(obs)
         synchronize(device)
         t1 = time.perf_counter()
@@ -173,8 +171,7 @@ def main(args: Args) -> None:
         env.set_penalty_scale(penalty_scale)
 
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
-        scalars = {f"reward/{n}": v / samples for n, v in zip(term_names, term_sum.tolist())}
-        scalars |= {f"done/{r.name.lower()}": v / samples for r, v in zip(reasons, reason_count.tolist())}
+        scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
         scalars |= {"perf/samples_per_s": samples / (t2 - t0), "perf/collect_samples_per_s": samples / (t1 - t0),
                     "perf/learn_samples_per_s": samples / (t2 - t1), "curriculum/penalty_scale": penalty_scale}

@@ -13,6 +13,8 @@ import torch
 from unitracker import robot
 
 __all__ = [
+    "RolloutTally",
+    "budget_exhausted",
     "load_student",
     "load_teacher",
     "plain",
@@ -125,6 +127,43 @@ def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0
                 f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist}
 
     return run
+
+
+class RolloutTally:
+    """Sums over one rollout of every reward term and done reason (all envs and steps, kept on the device)."""
+
+    def __init__(self, term_names: tuple[str, ...], device: torch.device):
+        from unitracker.kernels.terminations import DoneReason
+
+        self.term_names = term_names
+        self.reasons = [reason for reason in DoneReason if reason != DoneReason.NONE]
+        self.terms = torch.zeros(len(term_names), device=device)
+        self.dones = torch.zeros(len(self.reasons), device=device)
+
+    def add(self, info: dict) -> None:
+        """Count one env step (``info`` of :meth:`unitracker.env.TrackingEnv.step`)."""
+        self.terms += info["reward_terms"].sum(dim=0)
+        self.dones += torch.stack([((info["done_reason"] & int(r)) != 0).sum() for r in self.reasons])
+
+    def scalars(self, samples: int) -> dict[str, float]:
+        """Per-sample means as ``reward/<term>`` and ``done/<reason>`` (one host sync), then start afresh."""
+        out = {f"reward/{n}": v / samples for n, v in zip(self.term_names, self.terms.tolist())}
+        out |= {f"done/{r.name.lower()}": v / samples for r, v in zip(self.reasons, self.dones.tolist())}
+        self.terms.zero_()
+        self.dones.zero_()
+        return out
+
+
+def budget_exhausted(context, started: float, last_iteration_s: float, budget_s: float | None) -> bool:
+    """Whether the next iteration would end past ``budget_s`` of wall time since ``started``, agreed by all ranks
+    (one rank stopping alone would leave the others waiting in a collective)."""
+    import time
+
+    if budget_s is None:
+        return False
+    over = torch.tensor(float(time.perf_counter() - started + last_iteration_s > budget_s), device=context.device)
+    context.all_reduce_sum_(over)
+    return over.item() > 0
 
 
 def progress(iterable, *, enabled: bool, desc: str):
