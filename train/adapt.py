@@ -222,12 +222,7 @@ def main(args: Args) -> None:
             log.print(f"time budget reached at iteration {iteration}")
             break
         t0 = time.perf_counter()
-        ppo.storage.clear()
-        for _ in range(args.ppo.steps_per_env):
-            obs, reward, terminated, truncated, info = env.step(ppo.act(obs))
-            ppo.process_env_step(reward, terminated, truncated, info)
-            tally.add(info)
-        ppo.compute_returns(obs)
+        obs = ppo.collect(env, obs, on_step=tally.add)
         synchronize(device)
         t1 = time.perf_counter()
         stats = residual_update(ppo)

@@ -169,11 +169,7 @@ def main(args: Args) -> None:
             log.print(f"time budget reached at iteration {iteration}")
             break
         t0 = time.perf_counter()
-        dagger.storage.clear()
-        for _ in range(args.dagger.steps_per_env):
-            obs, reward, terminated, truncated, info = env.step(dagger.act(obs))
-            dagger.process_env_step(reward, terminated, truncated, info)
-            tally.add(info)
+        obs = dagger.collect(env, obs, on_step=tally.add)
         synchronize(device)
         t1 = time.perf_counter()
         stats = dagger.update()

@@ -266,12 +266,18 @@ class DAgger:
         self._episode_return.masked_fill_(restart, 0.0)
         self._episode_length.masked_fill_(restart, 0.0)
 
-    def collect(self, env: VecEnv, obs: Obs) -> Obs:
-        """Run one rollout of ``steps_per_env`` steps from ``obs``; returns the observation after the last step."""
+    def collect(self, env: VecEnv, obs: Obs, *, on_step: Callable[[dict], None] | None = None) -> Obs:
+        """Run one rollout of ``steps_per_env`` steps from ``obs``; returns the observation after the last step.
+
+        Args:
+            on_step: Called with each step's ``info`` (e.g. to tally reward terms and done reasons).
+        """
         self.storage.clear()
         for _ in range(self.config.steps_per_env):
             obs, reward, terminated, truncated, info = env.step(self.act(obs))
             self.process_env_step(reward, terminated, truncated, info)
+            if on_step is not None:
+                on_step(info)
         return obs
 
     # Update ----------------------------------------------------------------------------------------------------

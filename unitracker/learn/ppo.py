@@ -27,7 +27,7 @@ and once at the end for its statistics.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -220,8 +220,11 @@ class PPO:
         key = self.config.critic_obs_key
         self.storage.compute_returns(self.actor_critic.value(self.normalize(key, obs[key])))
 
-    def collect(self, env: VecEnv, obs: Obs) -> Obs:
+    def collect(self, env: VecEnv, obs: Obs, *, on_step: Callable[[dict], None] | None = None) -> Obs:
         """Run one rollout of ``steps_per_env`` steps from ``obs`` and compute its returns.
+
+        Args:
+            on_step: Called with each step's ``info`` (e.g. to tally reward terms and done reasons).
 
         Returns:
             The observation after the last step (the env's live views), to start the next rollout from.
@@ -231,6 +234,8 @@ class PPO:
             actions = self.act(obs)
             obs, reward, terminated, truncated, info = env.step(actions)
             self.process_env_step(reward, terminated, truncated, info)
+            if on_step is not None:
+                on_step(info)
         self.compute_returns(obs)
         return obs
 
