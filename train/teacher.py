@@ -69,7 +69,7 @@ class Args:
     run_dir: Path = Path("runs/teacher")
     """Checkpoint, tensorboard logs and the resolved config go here."""
     resume: Path | None = None
-    """Checkpoint to continue from."""
+    """Checkpoint to continue from (``checkpoint.pt``: bitwise; ``portable.pt``: same learner, fresh envs)."""
     save_every: int = 50
     """Iterations between checkpoints."""
     eval_every: int = 100
@@ -117,7 +117,11 @@ def main(args: Args) -> None:
         resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
         checkpoint = load_checkpoint(resume, layout=layout)
         ppo.load_state_dict(checkpoint.learner)
-        env.load_state_dict(checkpoint.extra["env"])
+        if "env" in checkpoint.extra:
+            env.load_state_dict(checkpoint.extra["env"])
+        else:  # a portable checkpoint: the learner and the sampler continue, the envs start afresh
+            env.sampler.load_state_dict(checkpoint.extra["sampler"])
+            log.print("portable checkpoint: envs start afresh")
         start_iteration, penalty_scale = checkpoint.iteration, float(checkpoint.extra["penalty_scale"])
         log.print(f"resumed {args.resume} at iteration {start_iteration}")
     env.set_penalty_scale(penalty_scale)
@@ -130,9 +134,15 @@ def main(args: Args) -> None:
         return args.run_dir / ("checkpoint.pt" if rank == 0 else f"checkpoint.rank{rank}.pt")
 
     def save(iteration: int) -> None:
+        run_config = {"args": plain(args), "env": plain(config)}
+        env_state = env.state_dict()
         save_checkpoint(checkpoint_path(context.rank), iteration=iteration, learner=ppo.state_dict(), layout=layout,
-                        config={"args": plain(args), "env": plain(config)},
-                        extra={"env": env.state_dict(), "penalty_scale": penalty_scale})
+                        config=run_config, extra={"env": env_state, "penalty_scale": penalty_scale})
+        if context.is_main:
+            # The same learner without the env arrays (~44 kB per env): small enough to move between machines.
+            save_checkpoint(args.run_dir / "portable.pt", iteration=iteration, learner=ppo.state_dict(),
+                            layout=layout, config=run_config,
+                            extra={"sampler": env_state["sampler"], "penalty_scale": penalty_scale})
 
     evaluate = None
     if args.eval_every > 0 and context.is_main:

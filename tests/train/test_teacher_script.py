@@ -52,3 +52,12 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
         assert (state_a[key] == state_b[key]).all(), key
     assert (tmp_path / "straight" / "config.json").exists()
     assert any((tmp_path / "straight" / "tensorboard").iterdir())
+    # The portable file of the split run holds the same learner without the env arrays, and resumes a run.
+    split = load_checkpoint(first, layout=straight.layout, restore_global_rng=False)
+    portable = load_checkpoint(tmp_path / "split" / "portable.pt", layout=straight.layout, restore_global_rng=False)
+    assert "env" not in portable.extra and portable.iteration == split.iteration == 2
+    for key, value in split.learner["actor_critic"].items():
+        assert torch.equal(value, portable.learner["actor_critic"][key]), key
+    module.main(_args(module, tmp_path / "from_portable", 3, resume=tmp_path / "split" / "portable.pt"))
+    assert load_checkpoint(tmp_path / "from_portable" / "checkpoint.pt", layout=straight.layout,
+                           restore_global_rng=False).iteration == 3
