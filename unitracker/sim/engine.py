@@ -81,6 +81,11 @@ class Simulator:
             self.model, njmax=config.njmax, nconmax=config.nconmax,
             iterations=config.iterations, ls_iterations=config.ls_iterations,
         )
+        # A fixed solver budget (the RL setting) often ends before convergence; MuJoCo-Warp would printf that from
+        # every world every substep. Capacity overflows still print, and the guards count them per world.
+        from mujoco_warp import OverflowType
+
+        self.solver.mjw_model.opt.warn_overflow &= ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
         self.state = self.model.state()
         self.control = self.model.control()
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
