@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pseudo_human import g1_targets
+from unitracker.retarget.optimize import g1_targets
 
 from unitracker import robot
 from unitracker.motion.io import load_clip, save_clip
@@ -24,7 +24,7 @@ SKATING_BOUND_MM = 0.3
 
 @pytest.fixture(scope="module")
 def recovered(kinematics64, stepping_clip):
-    targets = align_ground(g1_targets(kinematics64, stepping_clip))
+    targets = align_ground(g1_targets(stepping_clip, kinematics64))
     return targets, retarget([targets])[0]
 
 
@@ -52,7 +52,7 @@ def test_planted_feet_do_not_skate(recovered):
 
 
 def test_contact_labels_follow_target_speed_and_height(kinematics64, stepping_clip):
-    targets = align_ground(g1_targets(kinematics64, stepping_clip))
+    targets = align_ground(g1_targets(stepping_clip, kinematics64))
     moving = targets.copy()
     moving[:, :, 0] += 0.5 * np.arange(len(targets))[:, None] / 50.0  # everything glides at 0.5 m/s
     lifted = targets.copy()
@@ -64,7 +64,7 @@ def test_contact_labels_follow_target_speed_and_height(kinematics64, stepping_cl
 
 
 def test_batching_with_padding_matches_a_lone_sequence(kinematics64, stepping_clip):
-    targets = align_ground(g1_targets(kinematics64, stepping_clip))
+    targets = align_ground(g1_targets(stepping_clip, kinematics64))
     long, short = targets[:120], targets[40:80]
     alone = retarget([short])[0]
     together = retarget([short, long])  # the short one is padded to 120 frames and masked

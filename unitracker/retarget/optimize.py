@@ -38,7 +38,8 @@ from unitracker.retarget.kinematics import (
     rot6d_from_matrix,
 )
 
-__all__ = ["RetargetConfig", "RetargetResult", "align_ground", "contact_labels", "resample_positions", "retarget"]
+__all__ = ["RetargetConfig", "RetargetResult", "align_ground", "contact_labels", "g1_targets", "resample_positions",
+           "retarget"]
 
 FPS = 50.0
 """Rate [Hz] of targets and results (unitracker's clip rate)."""
@@ -176,6 +177,22 @@ def contact_labels(targets: np.ndarray, *, config: RetargetConfig = RetargetConf
     slow = np.stack([np.maximum(speed[:, correspondence_index(a)], speed[:, correspondence_index(t)])
                      for a, t in _FOOT_TARGETS], axis=1) < config.contact_speed
     return low & slow
+
+
+def g1_targets(clip, kinematics: TorchG1Kinematics | None = None) -> np.ndarray:
+    """The 16 correspondence points [T, 16, 3] of a G1 clip: "human" targets the G1 can match exactly.
+
+    Retargeting them must give the clip back, which makes them the ground truth of tests and benchmarks.
+    """
+    from scipy.spatial.transform import Rotation
+
+    kin = kinematics or TorchG1Kinematics(dtype=torch.float64)
+    as_tensor = lambda a: torch.as_tensor(np.asarray(a), dtype=kin.dtype, device=kin.device)  # noqa: E731
+    points, _ = kin.points(
+        as_tensor(clip.root_pos_w), as_tensor(Rotation.from_quat(clip.root_quat_w).as_matrix()),
+        as_tensor(clip.joint_pos), [robot.BODY_NAMES.index(c.body) for c in CORRESPONDENCES],
+        as_tensor([c.offset for c in CORRESPONDENCES]))
+    return points.cpu().numpy()
 
 
 def _initial_root(targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
