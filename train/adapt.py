@@ -52,6 +52,7 @@ from unitracker.learn.residual import (
 from unitracker.learn.runs import (
     RolloutTally,
     budget_exhausted,
+    perf_scalars,
     load_student,
     plain,
     progress,
@@ -236,8 +237,7 @@ def main(args: Args) -> None:
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
-        scalars |= {"perf/samples_per_s": samples / (t2 - t0), "perf/collect_samples_per_s": samples / (t1 - t0),
-                    "perf/learn_samples_per_s": samples / (t2 - t1), "perf/train_wall_s": wall_s,
+        scalars |= perf_scalars(samples, t0, t1, t2) | {"perf/train_wall_s": wall_s,
                     "adapt/residual_rms": _residual_rms(policy, ppo)}
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", lambda o: policy(o["student"]))

@@ -38,6 +38,7 @@ from unitracker.learn.distributed import RankZeroLogger, init_distributed
 from unitracker.learn.runs import (
     RolloutTally,
     budget_exhausted,
+    perf_scalars,
     load_teacher,
     plain,
     progress,
@@ -182,8 +183,7 @@ def main(args: Args) -> None:
         samples = args.dagger.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"dagger/{k}": v for k, v in stats.items()}
-        scalars |= {"perf/samples_per_s": samples / (t2 - t0), "perf/collect_samples_per_s": samples / (t1 - t0),
-                    "perf/learn_samples_per_s": samples / (t2 - t1)}
+        scalars |= perf_scalars(samples, t0, t1, t2)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", dagger.act_inference)
             if not teacher_scored:

@@ -32,6 +32,7 @@ from unitracker.learn.ppo import PPO, PPOConfig
 from unitracker.learn.runs import (
     RolloutTally,
     budget_exhausted,
+    perf_scalars,
     plain,
     progress,
     sweep_evaluator,
@@ -178,10 +179,14 @@ def main(args: Args) -> None:
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
-        scalars |= {"perf/samples_per_s": samples / (t2 - t0), "perf/collect_samples_per_s": samples / (t1 - t0),
-                    "perf/learn_samples_per_s": samples / (t2 - t1), "curriculum/penalty_scale": penalty_scale}
-        if evaluate is not None and (iteration + 1) % args.eval_every == 0:
-            scalars |= evaluate("eval", ppo.act_inference)
+        scalars |= perf_scalars(samples, t0, t1, t2) | {"curriculum/penalty_scale": penalty_scale}
+        if args.eval_every > 0 and (iteration + 1) % args.eval_every == 0:
+            if evaluate is not None:
+                scalars |= evaluate("eval", ppo.act_inference)
+            keys = ("ppo/episode_length_mean", "ppo/episode_return_mean", "perf/samples_per_s",
+                    "curriculum/penalty_scale")
+            log.print(json.dumps({"iteration": iteration + 1} | {k: round(float(v), 4) for k, v in scalars.items()
+                                                                  if k.startswith("eval") or k in keys}))
         log.scalars(scalars, iteration + 1)
         if (iteration + 1) % args.save_every == 0:
             save(iteration + 1)

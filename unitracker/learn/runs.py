@@ -166,6 +166,13 @@ def budget_exhausted(context, started: float, last_iteration_s: float, budget_s:
     return over.item() > 0
 
 
+def perf_scalars(samples: int, start: float, collected: float, learned: float) -> dict[str, float]:
+    """Samples per second of one iteration: overall, of the collection and of the learning phase (wall times)."""
+    return {"perf/samples_per_s": samples / (learned - start),
+            "perf/collect_samples_per_s": samples / (collected - start),
+            "perf/learn_samples_per_s": samples / (learned - collected)}
+
+
 def progress(iterable, *, enabled: bool, desc: str):
     """A tqdm progress bar over ``iterable`` when enabled and tqdm is installed."""
     if not enabled:
