@@ -375,6 +375,70 @@ def test_student_future_frames_match_oracle(scene):
                                rtol=0)
 
 
+@wp.func
+def _put3_row(out: wp.array2d[float], env: int, offset: int, v: wp.vec3):
+    for c in range(3):
+        out[env, offset + c] = v[c]
+
+
+@wp.kernel
+def _student_rows(
+    history_in: wp.array3d[float],
+    history_head_in: wp.array[wp.int32],
+    body_quat_in: wp.array2d[wp.quat],
+    ref_body_pos_in: wp.array3d[wp.vec3],
+    ref_body_quat_in: wp.array3d[wp.quat],
+    ref_body_lin_vel_in: wp.array3d[wp.vec3],
+    ref_body_ang_vel_in: wp.array3d[wp.vec3],
+    obs_out: wp.array2d[float],
+):
+    # The straightforward formulation (one thread per history slot or future frame, writing its whole block): the
+    # coalesced kernels must reproduce it bit for bit.
+    env, slot = wp.tid()
+    length, proprio = history_in.shape[1], history_in.shape[2]
+    if slot < length:
+        src = (history_head_in[env] + 1 + slot) % length
+        for k in range(proprio):
+            obs_out[env, slot * proprio + k] = history_in[env, src, k]
+        return
+    frame = slot - length + 1
+    body_count = ref_body_pos_in.shape[2]
+    o = length * proprio + (frame - 1) * (13 + 3 * body_count)
+    q_root_inv = wp.quat_inverse(body_quat_in[env, 0])
+    p_ref_root = ref_body_pos_in[env, frame, 0]
+    q_ref_root = ref_body_quat_in[env, frame, 0]
+    obs_out[env, o] = p_ref_root[2]
+    q = q_root_inv * q_ref_root
+    _put3_row(obs_out, env, o + 1, wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0)))
+    _put3_row(obs_out, env, o + 4, wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0)))
+    _put3_row(obs_out, env, o + 7, wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0]))
+    _put3_row(obs_out, env, o + 10, wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0]))
+    q_ref_root_inv = wp.quat_inverse(q_ref_root)
+    for b in range(body_count):
+        _put3_row(obs_out, env, o + 13 + 3 * b, wp.quat_rotate(q_ref_root_inv, ref_body_pos_in[env, frame, b] - p_ref_root))
+
+
+def test_student_equals_the_row_per_thread_formulation_bitwise(scene, device):
+    """Random history ring and heads: every entry equals the one-thread-per-block version's, bit for bit."""
+    rng = np.random.default_rng(12)
+    history = wp.array(_f32(rng.normal(size=(ENV_COUNT, HISTORY_LENGTH, PROPRIO_COUNT))), device=device)
+    head = wp.array(rng.integers(0, HISTORY_LENGTH, ENV_COUNT).astype(np.int32), device=device)
+    obs = scene.student(history, head).numpy()
+    rows = wp.full((ENV_COUNT, LAYOUT.student_size), np.nan, dtype=float, device=device)
+    r = scene.reference
+    wp.launch(_student_rows, dim=(ENV_COUNT, HISTORY_LENGTH + FUTURE_COUNT),
+              inputs=[history, head, scene.robot.body_quat_w, r.ref_body_pos_w, r.ref_body_quat_w,
+                      r.ref_body_lin_vel_w, r.ref_body_ang_vel_w], outputs=[rows], device=device)
+    np.testing.assert_array_equal(obs.view(np.uint32), rows.numpy().view(np.uint32))
+
+
+def test_student_rejects_a_wrong_size(scene):
+    history, head = scene.history()
+    obs = wp.zeros((ENV_COUNT, LAYOUT.student_size - 1), dtype=float, device=scene.device)
+    with pytest.raises(ValueError, match="student obs"):
+        student_observations(history, head, scene.robot, scene.reference, obs)
+
+
 # Invariance --------------------------------------------------------------------------------------------------------
 
 

@@ -326,10 +326,27 @@ def push_history(
 
 
 @wp.kernel
-def _student(
+def _student_history(
     # In:
     history_in: wp.array3d[float],
     history_head_in: wp.array[wp.int32],
+    # Out:
+    obs_out: wp.array2d[float],
+):
+    # One thread per output entry, so that neighbouring threads write neighbouring addresses.
+    env, i = wp.tid()
+    length = history_in.shape[1]
+    proprio = history_in.shape[2]
+    slot = i // proprio
+    # Slot 0 is the oldest step: head - (length - 1).
+    src = (history_head_in[env] + 1 + slot) % length
+    obs_out[env, i] = history_in[env, src, i - slot * proprio]
+
+
+@wp.kernel
+def _student_future(
+    # In:
+    history_size: int,
     body_quat_in: wp.array2d[wp.quat],
     ref_body_pos_in: wp.array3d[wp.vec3],
     ref_body_quat_in: wp.array3d[wp.quat],
@@ -338,28 +355,36 @@ def _student(
     # Out:
     obs_out: wp.array2d[float],
 ):
-    env, slot = wp.tid()
-    length = history_in.shape[1]
-    proprio = history_in.shape[2]
-    if slot < length:
-        # Slot 0 is the oldest step: head - (length - 1).
-        src = (history_head_in[env] + 1 + slot) % length
-        for k in range(proprio):
-            obs_out[env, slot * proprio + k] = history_in[env, src, k]
-        return
-    frame = slot - length + 1
+    # One thread per output entry of future frame k + 1; each recomputes the vector its entry is a component of.
+    env, k, i = wp.tid()
+    frame = k + 1
     body_count = ref_body_pos_in.shape[2]
-    o = length * proprio + (frame - 1) * (13 + 3 * body_count)
-    q_root_inv = wp.quat_inverse(body_quat_in[env, 0])
+    o = history_size + k * (FUTURE_ROOT_COUNT + 3 * body_count)
     p_ref_root = ref_body_pos_in[env, frame, 0]
-    q_ref_root = ref_body_quat_in[env, frame, 0]
-    obs_out[env, o] = p_ref_root[2]
-    _put6d(obs_out, env, o + 1, q_root_inv * q_ref_root)
-    _put3(obs_out, env, o + 7, wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0]))
-    _put3(obs_out, env, o + 10, wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0]))
-    q_ref_root_inv = wp.quat_inverse(q_ref_root)
-    for b in range(body_count):
-        _put3(obs_out, env, o + 13 + 3 * b, wp.quat_rotate(q_ref_root_inv, ref_body_pos_in[env, frame, b] - p_ref_root))
+    if i >= FUTURE_ROOT_COUNT:
+        b = (i - FUTURE_ROOT_COUNT) // 3
+        c = (i - FUTURE_ROOT_COUNT) - 3 * b
+        q_ref_root_inv = wp.quat_inverse(ref_body_quat_in[env, frame, 0])
+        v = wp.quat_rotate(q_ref_root_inv, ref_body_pos_in[env, frame, b] - p_ref_root)
+        obs_out[env, o + i] = v[c]
+        return
+    if i == 0:
+        obs_out[env, o] = p_ref_root[2]
+        return
+    q_root_inv = wp.quat_inverse(body_quat_in[env, 0])
+    if i < 7:
+        # The two columns of the 6-D rotation, with constant axes as in _put6d (same arithmetic, same bits).
+        q = q_root_inv * ref_body_quat_in[env, frame, 0]
+        if i < 4:
+            obs_out[env, o + i] = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))[i - 1]
+        else:
+            obs_out[env, o + i] = wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0))[i - 4]
+    elif i < 10:
+        v = wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0])
+        obs_out[env, o + i] = v[i - 7]
+    else:
+        v = wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0])
+        obs_out[env, o + i] = v[i - 10]
 
 
 def student_observations(history: wp.array, history_head: wp.array, robot, reference, obs: wp.array) -> None:
@@ -371,14 +396,21 @@ def student_observations(history: wp.array, history_head: wp.array, robot, refer
         reference: :class:`unitracker.kernels.reference.ReferenceBuffers`; frames 1..K are the future.
         obs: Out: shape [E, ObsLayout.student_size].
     """
-    env_count, length = history.shape[0], history.shape[1]
+    env_count, length, proprio = history.shape
     future_count = reference.ref_body_pos_w.shape[1] - 1
-    wp.launch(
-        _student, dim=(env_count, length + future_count),
-        inputs=[history, history_head, robot.body_quat_w, reference.ref_body_pos_w, reference.ref_body_quat_w,
-                reference.ref_body_lin_vel_w, reference.ref_body_ang_vel_w],
-        outputs=[obs], device=obs.device,
-    )
+    frame_size = FUTURE_ROOT_COUNT + 3 * reference.ref_body_pos_w.shape[2]
+    if obs.shape[1] != length * proprio + future_count * frame_size:
+        raise ValueError(f"student obs has {obs.shape[1]} entries, layout needs "
+                         f"{length * proprio + future_count * frame_size}")
+    wp.launch(_student_history, dim=(env_count, length * proprio), inputs=[history, history_head], outputs=[obs],
+              device=obs.device)
+    if future_count > 0:
+        wp.launch(
+            _student_future, dim=(env_count, future_count, frame_size),
+            inputs=[length * proprio, robot.body_quat_w, reference.ref_body_pos_w, reference.ref_body_quat_w,
+                    reference.ref_body_lin_vel_w, reference.ref_body_ang_vel_w],
+            outputs=[obs], device=obs.device,
+        )
 
 
 @wp.kernel
