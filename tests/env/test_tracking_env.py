@@ -92,6 +92,54 @@ def test_masked_reset_leaves_other_envs_bitwise_unchanged(env_clips, device):
     assert not np.array_equal(a["joint_q"][1], b["joint_q"][1])
 
 
+def _derived_arrays(env: TrackingEnv) -> dict[str, np.ndarray]:
+    reference = {name: getattr(env.reference, name) for name in ("ref_body_pos_w", "ref_body_quat_w",
+                                                                  "ref_body_lin_vel_w", "ref_body_ang_vel_w",
+                                                                  "ref_joint_pos", "ref_joint_vel", "ref_time_left",
+                                                                  "ref_done")}
+    robot = {name: getattr(env.robot, name) for name in ("body_pos_w", "body_quat_w", "body_lin_vel_w",
+                                                          "body_ang_vel_w", "finite")}
+    return {name: array.numpy().copy() for name, array in (reference | robot).items()}
+
+
+def test_resets_leave_every_window_and_robot_state_current(env_clips, device):
+    """Resets recompute the window and robot state of the reset envs only: after steps with auto and eager resets,
+    recomputing them for every env changes no bit."""
+    from unitracker.kernels.reference import update_reference
+    from unitracker.kernels.state import update_robot_state
+
+    env = make_env(env_clips, device)
+    run(env, 6)
+    env.reset_envs([0, 4])
+    env.reset_envs([2], clip_ids=[1], start_times=[0.1])
+    run(env, 4, start=6)
+    env.sim.torch_views().joint_qd[3, 8] = float("nan")  # a failure in env 3 ...
+    time = env.reference.ref_time.numpy()
+    time[5] = 1e3  # ... and a time-out in env 5: both auto-reset in the next step
+    env.reference.ref_time.assign(time)
+    run(env, 10, start=10)
+    assert env.sampler.bin_episode_count.numpy().sum() > 0, "no auto reset happened: the test tests nothing"
+    before = _derived_arrays(env)
+    update_reference(env.library, env.reference)
+    update_robot_state(env.sim.model, env.sim.state, env.env_count, env.body_count, env.robot)
+    after = _derived_arrays(env)
+    for key in before:
+        np.testing.assert_array_equal(before[key], after[key], err_msg=key)
+
+
+def test_eager_reset_after_load_leaves_other_envs_as_loaded(env_clips, device):
+    """Load a saved state into a diverged env, reset env 1 eagerly: the other envs' obs equal the saved env's."""
+    original, resumed = make_env(env_clips, device), make_env(env_clips, device)
+    run(original, 10)
+    run(resumed, 3, start=50)
+    resumed.load_state_dict(original.state_dict())
+    resumed.reset_envs([1])
+    others = [i for i in range(ENV_COUNT) if i != 1]
+    for key in ("teacher", "critic", "student"):
+        np.testing.assert_array_equal(resumed.obs[key].numpy()[others], original.obs[key].numpy()[others],
+                                      err_msg=key)
+
+
 def test_nan_envs_reset_alone_and_others_stay_bitwise_clean(env_clips, device):
     """Put NaN into the joint velocities of envs 1 and 3: they end as NONFINITE, invalid, with zero reward, restart
     finite; the other envs equal a clean run bitwise."""

@@ -126,6 +126,25 @@ def test_window_matches_numpy_oracle(library, device):
     _assert_matches_oracle(library, buffers, clip_id, time)
 
 
+def test_masked_window_writes_only_masked_envs(library, device):
+    """With a mask, masked envs get the unmasked window bit for bit and the other envs keep what they held."""
+    rng = np.random.default_rng(3)
+    env_count = 12
+    clip_id = rng.integers(0, 3, env_count)
+    time = rng.uniform(0.0, 0.2, env_count)
+    full = _run_window(library, device, clip_id, time)
+    masked = _run_window(library, device, np.zeros(env_count), np.zeros(env_count))
+    held = {name: getattr(masked, name).numpy().copy() for name in (*_OUTPUTS.values(), "ref_time_left", "ref_done")}
+    selected = rng.random(env_count) < 0.5
+    masked.ref_clip_id.assign(clip_id.astype(np.int32))
+    masked.ref_time.assign(time)
+    update_reference(library, masked, env_mask=wp.array(selected, dtype=wp.bool, device=device))
+    for name in held:
+        got = getattr(masked, name).numpy()
+        np.testing.assert_array_equal(got[selected], getattr(full, name).numpy()[selected], err_msg=name)
+        np.testing.assert_array_equal(got[~selected], held[name][~selected], err_msg=name)
+
+
 def test_each_env_reads_only_its_own_clip(library, device):
     """For every (clip, t) across and beyond each clip, the encoded values stay inside that clip's frame range."""
     counts = library.clip_frame_count.numpy()

@@ -96,3 +96,19 @@ def test_finite_flag_recovers(device):
     out.finite.zero_()
     update_robot_state(model, state, ENV_COUNT, BODY_COUNT, out)
     assert out.finite.numpy().all()
+
+
+def test_masked_update_writes_only_masked_envs(device):
+    """With a mask, masked envs get the unmasked result bit for bit; the other envs keep what they held."""
+    model, state, _ = _simulator_state(np.random.default_rng(4), device)
+    full = _run(model, state, device)
+    selected = np.array([True, False, False, True, False])
+    out = RobotState(ENV_COUNT, BODY_COUNT, device)
+    out.body_quat_w.zero_()
+    out.finite.fill_(False)
+    update_robot_state(model, state, ENV_COUNT, BODY_COUNT, out,
+                       env_mask=wp.array(selected, dtype=wp.bool, device=device))
+    for name in ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "finite"):
+        got, want = getattr(out, name).numpy(), getattr(full, name).numpy()
+        np.testing.assert_array_equal(got[selected], want[selected], err_msg=name)
+        np.testing.assert_array_equal(got[~selected], np.zeros_like(got[~selected]), err_msg=name)

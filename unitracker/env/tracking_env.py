@@ -216,13 +216,15 @@ class TrackingEnv:
         """Reference state initialisation of the envs of ``env_mask`` and their fresh observations."""
         if sample:
             self.sampler.sample(env_mask, self.reference.ref_clip_id, self.reference.ref_time)
-        update_reference(self.library, self.reference)
+        # Only the envs of the mask moved; every other env's window and robot state already match its state.
+        update_reference(self.library, self.reference, env_mask=env_mask)
         reset_k.reference_joint_state(self._body_com, self._actuated_index, self.config.reset_height_offset,
                                       env_mask, self.reference, self._reset_joint_q, self._reset_joint_qd)
         self.sim.reset_worlds(env_mask, self._reset_joint_q, self._reset_joint_qd)
         reset_k.clear_env_buffers(env_mask, self._last_action, self._action_line, self._episode_step,
                                   self._pending_randomization)
-        update_robot_state(self.sim.model, self.sim.state, self.env_count, self.body_count, self.robot)
+        update_robot_state(self.sim.model, self.sim.state, self.env_count, self.body_count, self.robot,
+                           env_mask=env_mask)
         self._observe_privileged(env_mask)
 
     def _observe_student(self, env_mask: wp.array, reset_mask: wp.array) -> None:
@@ -372,6 +374,8 @@ class TrackingEnv:
             if tuple(value.shape) != tuple(array.numpy().shape):
                 raise ValueError(f"env state {name!r} has shape {value.shape}, this env {array.numpy().shape}")
             array.assign(value)
+        # The robot state is derived from the restored body state; resets re-derive it only for the envs they reset.
+        update_robot_state(self.sim.model, self.sim.state, self.env_count, self.body_count, self.robot)
         self.sampler.load_state_dict(state["sampler"])
         self.sim.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES
                                              | newton.ModelFlags.BODY_INERTIAL_PROPERTIES

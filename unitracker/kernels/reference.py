@@ -112,6 +112,7 @@ def _reference_window(
     step_dt: wp.float64,
     ref_clip_id_in: wp.array[wp.int32],
     ref_time_in: wp.array[wp.float64],
+    env_mask_in: wp.array[wp.bool],
     # Out:
     ref_body_pos_w_out: wp.array3d[wp.vec3],
     ref_body_quat_w_out: wp.array3d[wp.quat],
@@ -123,6 +124,9 @@ def _reference_window(
     ref_done_out: wp.array[wp.bool],
 ):
     env, k, i = wp.tid()  # i: a body and, where i < joint count, also a joint
+    if env_mask_in:
+        if not env_mask_in[env]:
+            return
     clip = ref_clip_id_in[env]
     start = clip_start[clip]
     frame_count = clip_frame_count[clip]
@@ -146,8 +150,8 @@ def _reference_window(
         ref_done_out[env] = t * wp.float64(fps) >= last - wp.float64(FRAME_SNAP)
 
 
-def update_reference(library: MotionLibrary, buffers: ReferenceBuffers) -> None:
-    """Write every env's reference window from its clip and motion time.
+def update_reference(library: MotionLibrary, buffers: ReferenceBuffers, *, env_mask: wp.array | None = None) -> None:
+    """Write the reference window of every env (or of the envs of ``env_mask``) from its clip and motion time.
 
     Reads ``buffers.ref_clip_id`` [E] (int32) and ``buffers.ref_time`` [E] (float64, seconds); writes, for window
     frame ``k`` at time ``t + k·step_dt``: ``ref_body_pos_w``, ``ref_body_lin_vel_w``, ``ref_body_ang_vel_w``
@@ -156,7 +160,8 @@ def update_reference(library: MotionLibrary, buffers: ReferenceBuffers) -> None:
     ``ref_joint_vel`` [E, K + 1, 29] rad/s (lerp), and per env ``ref_time_left`` [s] and ``ref_done``.
     Times before 0 read the first frame, times past the clip's last frame read the last frame, and times on a
     frame read that frame bitwise (see :func:`unitracker.kernels.math.frame_blend`). Only clip ``c``'s frames are
-    read for an env on clip ``c``.
+    read for an env on clip ``c``. With ``env_mask`` ([E], bool), the other envs' window is left untouched (a reset
+    recomputes only the envs it moved to a new start).
     """
     if library.device != buffers.device:
         raise ValueError(f"library on {library.device}, reference buffers on {buffers.device}")
@@ -166,7 +171,7 @@ def update_reference(library: MotionLibrary, buffers: ReferenceBuffers) -> None:
         dim=(b.env_count, b.window_count, max(library.body_count, library.joint_count)),
         inputs=[library.clip_start, library.clip_frame_count, library.clip_fps, library.joint_pos, library.joint_vel,
                 library.body_pos_w, library.body_quat_w, library.body_lin_vel_w, library.body_ang_vel_w,
-                wp.float64(b.config.step_dt), b.ref_clip_id, b.ref_time],
+                wp.float64(b.config.step_dt), b.ref_clip_id, b.ref_time, env_mask],
         outputs=[b.ref_body_pos_w, b.ref_body_quat_w, b.ref_body_lin_vel_w, b.ref_body_ang_vel_w, b.ref_joint_pos,
                  b.ref_joint_vel, b.ref_time_left, b.ref_done],
         device=b.device,

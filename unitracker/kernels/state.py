@@ -38,6 +38,8 @@ def _robot_state(
     # State in:
     body_q_in: wp.array2d[wp.transform],
     body_qd_in: wp.array2d[wp.spatial_vector],
+    # In:
+    env_mask_in: wp.array[wp.bool],
     # Out:
     body_pos_out: wp.array2d[wp.vec3],
     body_quat_out: wp.array2d[wp.quat],
@@ -45,6 +47,9 @@ def _robot_state(
     body_ang_vel_out: wp.array2d[wp.vec3],
 ):
     env, body = wp.tid()
+    if env_mask_in:
+        if not env_mask_in[env]:
+            return
     pose = body_q_in[env, body]
     twist = body_qd_in[env, body]
     q = wp.transform_get_rotation(pose)
@@ -61,10 +66,15 @@ def _finite_check(
     # State in:
     joint_q_in: wp.array2d[float],
     joint_qd_in: wp.array2d[float],
+    # In:
+    env_mask_in: wp.array[wp.bool],
     # Out:
     finite_out: wp.array[wp.bool],
 ):
     env = wp.tid()
+    if env_mask_in:
+        if not env_mask_in[env]:
+            return
     ok = bool(True)
     for k in range(joint_q_in.shape[1]):
         if not wp.isfinite(joint_q_in[env, k]):
@@ -75,8 +85,11 @@ def _finite_check(
     finite_out[env] = ok
 
 
-def update_robot_state(model, state, env_count: int, body_count: int, out: RobotState) -> None:
+def update_robot_state(model, state, env_count: int, body_count: int, out: RobotState, *,
+                       env_mask: wp.array | None = None) -> None:
     """Fill ``out`` from the simulator's state: link-origin poses and velocities, and the finite flag.
+
+    With ``env_mask`` ([E], bool) only those envs are written (a reset changes only the envs it resets).
 
     The finite flag checks the joint state (which the solver integrates; body state is derived from it). A
     non-finite env's body state is still written; consumers check :attr:`RobotState.finite` first.
@@ -84,12 +97,12 @@ def update_robot_state(model, state, env_count: int, body_count: int, out: Robot
     wp.launch(
         _robot_state, dim=(env_count, body_count),
         inputs=[model.body_com.reshape((env_count, body_count)), state.body_q.reshape((env_count, body_count)),
-                state.body_qd.reshape((env_count, body_count))],
+                state.body_qd.reshape((env_count, body_count)), env_mask],
         outputs=[out.body_pos_w, out.body_quat_w, out.body_lin_vel_w, out.body_ang_vel_w],
         device=model.device,
     )
     wp.launch(
         _finite_check, dim=env_count,
-        inputs=[state.joint_q.reshape((env_count, -1)), state.joint_qd.reshape((env_count, -1))],
+        inputs=[state.joint_q.reshape((env_count, -1)), state.joint_qd.reshape((env_count, -1)), env_mask],
         outputs=[out.finite], device=model.device,
     )
