@@ -21,7 +21,9 @@ from oracle import (
     rotate_scene_about_z,
     rotation_6d,
 )
+from unitracker.kernels.math import rng_state
 from unitracker.kernels.observations import (
+    _NOISE_PURPOSE,
     CRITIC_EXTRA_COUNT,
     PROPRIO_COUNT,
     ObsLayout,
@@ -344,6 +346,26 @@ def test_noise_differs_per_entry_and_step_and_repeats_per_key(scene):
         np.testing.assert_array_equal(first[:, slot], first[:, 0])
     np.testing.assert_array_equal(_noisy_push(scene, step=3), first)
     assert not np.allclose(_noisy_push(scene, step=4)[:, 0, :52], first[:, 0, :52])
+
+
+@wp.kernel
+def _noise_stream(seed: int, step: int, purpose: int, draws_out: wp.array2d[float]):
+    env = wp.tid()
+    rng = rng_state(seed, env, step, purpose)
+    for n in range(draws_out.shape[1]):
+        draws_out[env, n] = wp.randf(rng)
+
+
+def test_noise_takes_the_env_stream_in_entry_order(scene, device):
+    """The noisy entries take the draws of the env's (seed, env, step) stream in entry order, zero-width groups
+    drawing none: entry k's offset is s·(2u − 1) with u the stream's draw number (noisy entries before k)."""
+    draws = wp.zeros((ENV_COUNT, PROPRIO_COUNT), dtype=float, device=device)
+    wp.launch(_noise_stream, dim=ENV_COUNT, inputs=[SEED, 3, _NOISE_PURPOSE], outputs=[draws], device=device)
+    scale = np.concatenate([np.full(stop - start, width) for (start, stop), width in zip(PROPRIO_GROUPS, NOISE_SCALE)])
+    number = np.cumsum(scale > 0.0) - 1
+    want = np.where(scale > 0.0, scale * (2.0 * draws.numpy()[:, np.maximum(number, 0)] - 1.0), 0.0)
+    offset = _noisy_push(scene, step=3)[:, 0] - _proprio_oracle(scene)
+    np.testing.assert_allclose(offset, want, atol=TOLERANCE, rtol=0)
 
 
 # Student -----------------------------------------------------------------------------------------------------------

@@ -243,6 +243,38 @@ def critic_observations(
 
 
 @wp.kernel
+def _advance_history_head(
+    # In:
+    history_length: int,
+    env_mask_in: wp.array[wp.bool],
+    reset_mask_in: wp.array[wp.bool],
+    # Out:
+    history_head_out: wp.array[wp.int32],
+):
+    env = wp.tid()
+    if not env_mask_in[env]:
+        return
+    head = (history_head_out[env] + 1) % history_length
+    if reset_mask_in[env]:
+        head = 0
+    history_head_out[env] = head
+
+
+@wp.func
+def _proprio_noise_scale(noise_scale: wp.array[float], joint_count: int, k: int):
+    """Noise half-width of proprio entry ``k`` (its group's)."""
+    if k < joint_count:
+        return noise_scale[0]
+    if k < 2 * joint_count:
+        return noise_scale[1]
+    if k < 2 * joint_count + 3:
+        return noise_scale[2]
+    if k < 2 * joint_count + 6:
+        return noise_scale[3]
+    return noise_scale[4]
+
+
+@wp.kernel
 def _push_history(
     # Model:
     default_pos: wp.array[float],
@@ -252,6 +284,7 @@ def _push_history(
     env_mask_in: wp.array[wp.bool],
     reset_mask_in: wp.array[wp.bool],
     step_count_in: wp.array[wp.int32],
+    history_head_in: wp.array[wp.int32],
     body_quat_in: wp.array2d[wp.quat],
     body_ang_vel_in: wp.array2d[wp.vec3],
     joint_q_in: wp.array2d[float],
@@ -259,45 +292,37 @@ def _push_history(
     last_action_in: wp.array2d[float],
     # Out:
     history_out: wp.array3d[float],
-    history_head_out: wp.array[wp.int32],
 ):
-    env = wp.tid()
+    # One thread per proprio entry (neighbouring threads write neighbouring addresses). The env's noise stream
+    # is drawn entry after entry, so entry k first skips the draws of the noisy entries before it.
+    env, k = wp.tid()
     if not env_mask_in[env]:
         return
     length = history_out.shape[1]
     joint_count = default_pos.shape[0]
-    head = (history_head_out[env] + 1) % length
-    if reset_mask_in[env]:
-        head = 0
-    history_head_out[env] = head
     rng = rng_state(seed, env, step_count_in[0], _NOISE_PURPOSE)
-    q_root = body_quat_in[env, 0]
-    w = wp.quat_rotate_inv(q_root, body_ang_vel_in[env, 0])
-    g = gravity_projected(q_root)
-    for k in range(3 * joint_count + 6):
-        if k < joint_count:
-            x = joint_q_in[env, 7 + k] - default_pos[k]
-            s = noise_scale[0]
-        elif k < 2 * joint_count:
-            x = joint_qd_in[env, 6 + k - joint_count]
-            s = noise_scale[1]
-        elif k < 2 * joint_count + 3:
-            x = w[k - 2 * joint_count]
-            s = noise_scale[2]
-        elif k < 2 * joint_count + 6:
-            x = g[k - 2 * joint_count - 3]
-            s = noise_scale[3]
-        else:
-            x = last_action_in[env, k - 2 * joint_count - 6]
-            s = noise_scale[4]
-        if s > 0.0:
-            x = x + s * (2.0 * wp.randf(rng) - 1.0)
-        if reset_mask_in[env]:
-            # A fresh episode has no past: every history slot holds its first observation.
-            for h in range(length):
-                history_out[env, h, k] = x
-        else:
-            history_out[env, head, k] = x
+    for j in range(k):
+        if _proprio_noise_scale(noise_scale, joint_count, j) > 0.0:
+            wp.randf(rng)
+    s = _proprio_noise_scale(noise_scale, joint_count, k)
+    if k < joint_count:
+        x = joint_q_in[env, 7 + k] - default_pos[k]
+    elif k < 2 * joint_count:
+        x = joint_qd_in[env, 6 + k - joint_count]
+    elif k < 2 * joint_count + 3:
+        x = wp.quat_rotate_inv(body_quat_in[env, 0], body_ang_vel_in[env, 0])[k - 2 * joint_count]
+    elif k < 2 * joint_count + 6:
+        x = gravity_projected(body_quat_in[env, 0])[k - 2 * joint_count - 3]
+    else:
+        x = last_action_in[env, k - 2 * joint_count - 6]
+    if s > 0.0:
+        x = x + s * (2.0 * wp.randf(rng) - 1.0)
+    if reset_mask_in[env]:
+        # A fresh episode has no past: every history slot holds its first observation.
+        for h in range(length):
+            history_out[env, h, k] = x
+    else:
+        history_out[env, history_head_in[env], k] = x
 
 
 def push_history(
@@ -315,13 +340,16 @@ def push_history(
         history: Out: ring of proprio steps, shape [E, H, 75].
         history_head: Out: slot of the newest step per env, shape [E], int32.
     """
-    env_count = history.shape[0]
+    env_count, length, proprio = history.shape
+    if proprio != 3 * default_pos.shape[0] + 6:
+        raise ValueError(f"history holds {proprio} entries per step, proprio needs {3 * default_pos.shape[0] + 6}")
+    wp.launch(_advance_history_head, dim=env_count, inputs=[length, env_mask, reset_mask], outputs=[history_head],
+              device=history.device)
     wp.launch(
-        _push_history, dim=env_count,
-        inputs=[default_pos, noise_scale, seed, env_mask, reset_mask, step_count, robot.body_quat_w,
-                robot.body_ang_vel_w,
-                joint_q, joint_qd, last_action],
-        outputs=[history, history_head], device=history.device,
+        _push_history, dim=(env_count, proprio),
+        inputs=[default_pos, noise_scale, seed, env_mask, reset_mask, step_count, history_head, robot.body_quat_w,
+                robot.body_ang_vel_w, joint_q, joint_qd, last_action],
+        outputs=[history], device=history.device,
     )
 
 
