@@ -261,6 +261,21 @@ def _advance_history_head(
 
 
 @wp.func
+def _noisy_entries_before(noise_scale: wp.array[float], joint_count: int, k: int):
+    """How many proprio entries before ``k`` draw noise (entries of groups with a non-zero half-width)."""
+    count = int(0)
+    start = int(0)
+    for group in range(5):
+        size = joint_count
+        if group == 2 or group == 3:
+            size = 3
+        if noise_scale[group] > 0.0:
+            count += wp.clamp(k - start, 0, size)
+        start += size
+    return count
+
+
+@wp.func
 def _proprio_noise_scale(noise_scale: wp.array[float], joint_count: int, k: int):
     """Noise half-width of proprio entry ``k`` (its group's)."""
     if k < joint_count:
@@ -301,9 +316,8 @@ def _push_history(
     length = history_out.shape[1]
     joint_count = default_pos.shape[0]
     rng = rng_state(seed, env, step_count_in[0], _NOISE_PURPOSE)
-    for j in range(k):
-        if _proprio_noise_scale(noise_scale, joint_count, j) > 0.0:
-            wp.randf(rng)
+    for _draw in range(_noisy_entries_before(noise_scale, joint_count, k)):
+        wp.randf(rng)
     s = _proprio_noise_scale(noise_scale, joint_count, k)
     if k < joint_count:
         x = joint_q_in[env, 7 + k] - default_pos[k]
