@@ -243,6 +243,53 @@ def critic_observations(
 
 
 @wp.kernel
+def _advance_history_head(
+    # In:
+    history_length: int,
+    env_mask_in: wp.array[wp.bool],
+    reset_mask_in: wp.array[wp.bool],
+    # Out:
+    history_head_out: wp.array[wp.int32],
+):
+    env = wp.tid()
+    if not env_mask_in[env]:
+        return
+    head = (history_head_out[env] + 1) % history_length
+    if reset_mask_in[env]:
+        head = 0
+    history_head_out[env] = head
+
+
+@wp.func
+def _noisy_entries_before(noise_scale: wp.array[float], joint_count: int, k: int):
+    """How many proprio entries before ``k`` draw noise (entries of groups with a non-zero half-width)."""
+    count = int(0)
+    start = int(0)
+    for group in range(5):
+        size = joint_count
+        if group == 2 or group == 3:
+            size = 3
+        if noise_scale[group] > 0.0:
+            count += wp.clamp(k - start, 0, size)
+        start += size
+    return count
+
+
+@wp.func
+def _proprio_noise_scale(noise_scale: wp.array[float], joint_count: int, k: int):
+    """Noise half-width of proprio entry ``k`` (its group's)."""
+    if k < joint_count:
+        return noise_scale[0]
+    if k < 2 * joint_count:
+        return noise_scale[1]
+    if k < 2 * joint_count + 3:
+        return noise_scale[2]
+    if k < 2 * joint_count + 6:
+        return noise_scale[3]
+    return noise_scale[4]
+
+
+@wp.kernel
 def _push_history(
     # Model:
     default_pos: wp.array[float],
@@ -252,6 +299,7 @@ def _push_history(
     env_mask_in: wp.array[wp.bool],
     reset_mask_in: wp.array[wp.bool],
     step_count_in: wp.array[wp.int32],
+    history_head_in: wp.array[wp.int32],
     body_quat_in: wp.array2d[wp.quat],
     body_ang_vel_in: wp.array2d[wp.vec3],
     joint_q_in: wp.array2d[float],
@@ -259,45 +307,36 @@ def _push_history(
     last_action_in: wp.array2d[float],
     # Out:
     history_out: wp.array3d[float],
-    history_head_out: wp.array[wp.int32],
 ):
-    env = wp.tid()
+    # One thread per proprio entry (neighbouring threads write neighbouring addresses). The env's noise stream
+    # is drawn entry after entry, so entry k first skips the draws of the noisy entries before it.
+    env, k = wp.tid()
     if not env_mask_in[env]:
         return
     length = history_out.shape[1]
     joint_count = default_pos.shape[0]
-    head = (history_head_out[env] + 1) % length
-    if reset_mask_in[env]:
-        head = 0
-    history_head_out[env] = head
     rng = rng_state(seed, env, step_count_in[0], _NOISE_PURPOSE)
-    q_root = body_quat_in[env, 0]
-    w = wp.quat_rotate_inv(q_root, body_ang_vel_in[env, 0])
-    g = gravity_projected(q_root)
-    for k in range(3 * joint_count + 6):
-        if k < joint_count:
-            x = joint_q_in[env, 7 + k] - default_pos[k]
-            s = noise_scale[0]
-        elif k < 2 * joint_count:
-            x = joint_qd_in[env, 6 + k - joint_count]
-            s = noise_scale[1]
-        elif k < 2 * joint_count + 3:
-            x = w[k - 2 * joint_count]
-            s = noise_scale[2]
-        elif k < 2 * joint_count + 6:
-            x = g[k - 2 * joint_count - 3]
-            s = noise_scale[3]
-        else:
-            x = last_action_in[env, k - 2 * joint_count - 6]
-            s = noise_scale[4]
-        if s > 0.0:
-            x = x + s * (2.0 * wp.randf(rng) - 1.0)
-        if reset_mask_in[env]:
-            # A fresh episode has no past: every history slot holds its first observation.
-            for h in range(length):
-                history_out[env, h, k] = x
-        else:
-            history_out[env, head, k] = x
+    for _draw in range(_noisy_entries_before(noise_scale, joint_count, k)):
+        wp.randf(rng)
+    s = _proprio_noise_scale(noise_scale, joint_count, k)
+    if k < joint_count:
+        x = joint_q_in[env, 7 + k] - default_pos[k]
+    elif k < 2 * joint_count:
+        x = joint_qd_in[env, 6 + k - joint_count]
+    elif k < 2 * joint_count + 3:
+        x = wp.quat_rotate_inv(body_quat_in[env, 0], body_ang_vel_in[env, 0])[k - 2 * joint_count]
+    elif k < 2 * joint_count + 6:
+        x = gravity_projected(body_quat_in[env, 0])[k - 2 * joint_count - 3]
+    else:
+        x = last_action_in[env, k - 2 * joint_count - 6]
+    if s > 0.0:
+        x = x + s * (2.0 * wp.randf(rng) - 1.0)
+    if reset_mask_in[env]:
+        # A fresh episode has no past: every history slot holds its first observation.
+        for h in range(length):
+            history_out[env, h, k] = x
+    else:
+        history_out[env, history_head_in[env], k] = x
 
 
 def push_history(
@@ -315,21 +354,41 @@ def push_history(
         history: Out: ring of proprio steps, shape [E, H, 75].
         history_head: Out: slot of the newest step per env, shape [E], int32.
     """
-    env_count = history.shape[0]
+    env_count, length, proprio = history.shape
+    if proprio != 3 * default_pos.shape[0] + 6:
+        raise ValueError(f"history holds {proprio} entries per step, proprio needs {3 * default_pos.shape[0] + 6}")
+    wp.launch(_advance_history_head, dim=env_count, inputs=[length, env_mask, reset_mask], outputs=[history_head],
+              device=history.device)
     wp.launch(
-        _push_history, dim=env_count,
-        inputs=[default_pos, noise_scale, seed, env_mask, reset_mask, step_count, robot.body_quat_w,
-                robot.body_ang_vel_w,
-                joint_q, joint_qd, last_action],
-        outputs=[history, history_head], device=history.device,
+        _push_history, dim=(env_count, proprio),
+        inputs=[default_pos, noise_scale, seed, env_mask, reset_mask, step_count, history_head, robot.body_quat_w,
+                robot.body_ang_vel_w, joint_q, joint_qd, last_action],
+        outputs=[history], device=history.device,
     )
 
 
 @wp.kernel
-def _student(
+def _student_history(
     # In:
     history_in: wp.array3d[float],
     history_head_in: wp.array[wp.int32],
+    # Out:
+    obs_out: wp.array2d[float],
+):
+    # One thread per output entry, so that neighbouring threads write neighbouring addresses.
+    env, i = wp.tid()
+    length = history_in.shape[1]
+    proprio = history_in.shape[2]
+    slot = i // proprio
+    # Slot 0 is the oldest step: head - (length - 1).
+    src = (history_head_in[env] + 1 + slot) % length
+    obs_out[env, i] = history_in[env, src, i - slot * proprio]
+
+
+@wp.kernel
+def _student_future(
+    # In:
+    history_size: int,
     body_quat_in: wp.array2d[wp.quat],
     ref_body_pos_in: wp.array3d[wp.vec3],
     ref_body_quat_in: wp.array3d[wp.quat],
@@ -338,28 +397,36 @@ def _student(
     # Out:
     obs_out: wp.array2d[float],
 ):
-    env, slot = wp.tid()
-    length = history_in.shape[1]
-    proprio = history_in.shape[2]
-    if slot < length:
-        # Slot 0 is the oldest step: head - (length - 1).
-        src = (history_head_in[env] + 1 + slot) % length
-        for k in range(proprio):
-            obs_out[env, slot * proprio + k] = history_in[env, src, k]
-        return
-    frame = slot - length + 1
+    # One thread per output entry of future frame k + 1; each recomputes the vector its entry is a component of.
+    env, k, i = wp.tid()
+    frame = k + 1
     body_count = ref_body_pos_in.shape[2]
-    o = length * proprio + (frame - 1) * (13 + 3 * body_count)
-    q_root_inv = wp.quat_inverse(body_quat_in[env, 0])
+    o = history_size + k * (FUTURE_ROOT_COUNT + 3 * body_count)
     p_ref_root = ref_body_pos_in[env, frame, 0]
-    q_ref_root = ref_body_quat_in[env, frame, 0]
-    obs_out[env, o] = p_ref_root[2]
-    _put6d(obs_out, env, o + 1, q_root_inv * q_ref_root)
-    _put3(obs_out, env, o + 7, wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0]))
-    _put3(obs_out, env, o + 10, wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0]))
-    q_ref_root_inv = wp.quat_inverse(q_ref_root)
-    for b in range(body_count):
-        _put3(obs_out, env, o + 13 + 3 * b, wp.quat_rotate(q_ref_root_inv, ref_body_pos_in[env, frame, b] - p_ref_root))
+    if i >= FUTURE_ROOT_COUNT:
+        b = (i - FUTURE_ROOT_COUNT) // 3
+        c = (i - FUTURE_ROOT_COUNT) - 3 * b
+        q_ref_root_inv = wp.quat_inverse(ref_body_quat_in[env, frame, 0])
+        v = wp.quat_rotate(q_ref_root_inv, ref_body_pos_in[env, frame, b] - p_ref_root)
+        obs_out[env, o + i] = v[c]
+        return
+    if i == 0:
+        obs_out[env, o] = p_ref_root[2]
+        return
+    q_root_inv = wp.quat_inverse(body_quat_in[env, 0])
+    if i < 7:
+        # The two columns of the 6-D rotation, with constant axes as in _put6d (same arithmetic, same bits).
+        q = q_root_inv * ref_body_quat_in[env, frame, 0]
+        if i < 4:
+            obs_out[env, o + i] = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))[i - 1]
+        else:
+            obs_out[env, o + i] = wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0))[i - 4]
+    elif i < 10:
+        v = wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0])
+        obs_out[env, o + i] = v[i - 7]
+    else:
+        v = wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0])
+        obs_out[env, o + i] = v[i - 10]
 
 
 def student_observations(history: wp.array, history_head: wp.array, robot, reference, obs: wp.array) -> None:
@@ -371,14 +438,21 @@ def student_observations(history: wp.array, history_head: wp.array, robot, refer
         reference: :class:`unitracker.kernels.reference.ReferenceBuffers`; frames 1..K are the future.
         obs: Out: shape [E, ObsLayout.student_size].
     """
-    env_count, length = history.shape[0], history.shape[1]
+    env_count, length, proprio = history.shape
     future_count = reference.ref_body_pos_w.shape[1] - 1
-    wp.launch(
-        _student, dim=(env_count, length + future_count),
-        inputs=[history, history_head, robot.body_quat_w, reference.ref_body_pos_w, reference.ref_body_quat_w,
-                reference.ref_body_lin_vel_w, reference.ref_body_ang_vel_w],
-        outputs=[obs], device=obs.device,
-    )
+    frame_size = FUTURE_ROOT_COUNT + 3 * reference.ref_body_pos_w.shape[2]
+    if obs.shape[1] != length * proprio + future_count * frame_size:
+        raise ValueError(f"student obs has {obs.shape[1]} entries, layout needs "
+                         f"{length * proprio + future_count * frame_size}")
+    wp.launch(_student_history, dim=(env_count, length * proprio), inputs=[history, history_head], outputs=[obs],
+              device=obs.device)
+    if future_count > 0:
+        wp.launch(
+            _student_future, dim=(env_count, future_count, frame_size),
+            inputs=[length * proprio, robot.body_quat_w, reference.ref_body_pos_w, reference.ref_body_quat_w,
+                    reference.ref_body_lin_vel_w, reference.ref_body_ang_vel_w],
+            outputs=[obs], device=obs.device,
+        )
 
 
 @wp.kernel
