@@ -24,6 +24,7 @@ from pathlib import Path
 import tyro
 
 import adapt
+from unitracker.eval.curves import read_scalars
 
 _LENGTH, _RETURN, _WALL = "ppo/episode_length_mean", "ppo/episode_return_mean", "perf/train_wall_s"
 
@@ -40,30 +41,6 @@ class Args:
     """Run both trainings first (``--adapt.*`` flags; run directories ``--adapt-dir`` and ``--scratch-dir``)."""
     adapt: adapt.Args = adapt.Args()
     """Settings of both trainings with ``--train`` (``run_dir`` and ``from_scratch`` are set per run)."""
-
-
-def read_scalars(run_dir: Path, tags: tuple[str, ...]) -> dict[str, dict[int, float]]:
-    """``{tag: {iteration: value}}`` from a run's TensorBoard logs (all event files; a step logged twice, as after
-    a resume from an older checkpoint, keeps its last value).
-
-    Raises:
-        FileNotFoundError: if the run has no TensorBoard logs.
-    """
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    log_dir = run_dir / "tensorboard"
-    files = sorted(log_dir.glob("events.out.tfevents.*"))
-    if not files:
-        raise FileNotFoundError(f"no TensorBoard logs under {log_dir}")
-    series: dict[str, dict[int, float]] = {tag: {} for tag in tags}
-    for file in files:
-        accumulator = EventAccumulator(str(file), size_guidance={"scalars": 0})
-        accumulator.Reload()
-        available = set(accumulator.Tags()["scalars"])
-        for tag in tags:
-            if tag in available:
-                series[tag].update((event.step, event.value) for event in accumulator.Scalars(tag))
-    return series
 
 
 def curves(series: dict[str, dict[int, float]], tag: str) -> tuple[list[int], list[float], list[float]]:
