@@ -61,3 +61,17 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
     module.main(_args(module, tmp_path / "from_portable", 3, resume=tmp_path / "split" / "portable.pt"))
     assert load_checkpoint(tmp_path / "from_portable" / "checkpoint.pt", layout=straight.layout,
                            restore_global_rng=False).iteration == 3
+
+    # Stripped for shipping: loads as the same teacher, is smaller, and holds nothing to resume from.
+    from unitracker.kernels.observations import ObsLayout
+    from unitracker.learn.checkpoint import strip_checkpoint
+    from unitracker.learn.runs import load_teacher
+
+    full = tmp_path / "straight" / "checkpoint.pt"
+    shipped = strip_checkpoint(full, tmp_path / "shipped" / "teacher.pt")
+    assert shipped.stat().st_size < full.stat().st_size / 2
+    stored = load_checkpoint(shipped, layout=straight.layout, restore_global_rng=False)
+    assert set(stored.learner) == {"actor_critic", "normalizers"} and stored.extra == {}
+    assert stored.iteration == 3 and stored.config == straight.config
+    obs_layout = ObsLayout(body_count=30, joint_count=23, history_length=25, future_count=5)
+    assert load_teacher(shipped, obs_layout, "cpu")[1] == load_teacher(full, obs_layout, "cpu")[1]

@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["Checkpoint", "CheckpointMismatchError", "layout_digest", "load_checkpoint", "save_checkpoint"]
+__all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointMismatchError", "layout_digest",
+           "load_checkpoint", "save_checkpoint", "strip_checkpoint"]
 
 _FORMAT = 1
 _NUMPY_TAG = "__numpy__"
@@ -149,6 +150,34 @@ def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_r
     return Checkpoint(path=path, iteration=int(state["iteration"]), learner=_decode(state["learner"]),
                       config=_decode(state["config"]),
                       layout=dict(state["layout"]), extra=_decode(state["extra"]))
+
+
+INFERENCE_LEARNER = ("actor_critic", "network", "normalizers")
+"""Learner entries a policy needs to act: the networks (PPO's ``actor_critic``, DAgger's ``network``) and the
+observation normalisers."""
+INFERENCE_EXTRA = ("student", "teacher_digest")
+"""Extra entries a policy needs to act or be identified: an adapted policy's frozen student, a student's teacher."""
+
+
+def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> Path:
+    """Write a copy of a checkpoint that holds only what its policy needs to act, to ship or to commit.
+
+    The optimiser moments, episode buffers, generators and env state go (a stripped checkpoint is not resumable);
+    the iteration, config and layout stay, so every loader of the full checkpoint loads the stripped one.
+
+    Raises:
+        ValueError: if ``source`` is not a checkpoint of this format, or holds no networks.
+    """
+    source = Path(source)
+    state = torch.load(source, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict) or state.get("format") != _FORMAT:
+        raise ValueError(f"{source} is not a unitracker checkpoint of format {_FORMAT}")
+    learner = {key: value for key, value in state["learner"].items() if key in INFERENCE_LEARNER}
+    if not learner.keys() - {"normalizers"}:
+        raise ValueError(f"{source} holds no networks (learner entries {sorted(state['learner'])})")
+    return save_checkpoint(target, iteration=state["iteration"], learner=learner,
+                           layout=state["layout"], config=_decode(state["config"]),
+                           extra={k: v for k, v in _decode(state["extra"]).items() if k in INFERENCE_EXTRA})
 
 
 def _layout_dict(layout: Layout) -> dict[str, str]:
