@@ -255,15 +255,45 @@ def test_gap_table_against_a_newton_csv(onnx_policy, clips, tmp_path):
         gap_table([m], tmp_path / "bad.csv")
 
 
+_RENDER_CHILD = """
+import sys
+try:  # with MUJOCO_GL set, mujoco binds that GL backend at import: a failure here means no such context
+    import mujoco  # noqa: F401
+except Exception as error:
+    print(f"{type(error).__name__}: {error}")
+    sys.exit(3)
+from unitracker.eval.mujoco_sim import MujocoTracker, RenderUnavailableError, render_clip_video
+from unitracker.export.onnx import load_policy_onnx
+from unitracker.motion.io import load_clip
+try:
+    render_clip_video(MujocoTracker(load_policy_onnx(sys.argv[1])), load_clip(sys.argv[2]), sys.argv[3],
+                      width=64, height=48)
+except RenderUnavailableError as error:
+    print(error)
+    sys.exit(3)
+"""
+
+
 def test_video_or_a_clear_skip(onnx_policy, clips, tmp_path):
-    short = dataclasses.replace(clips[0], **{k: getattr(clips[0], k)[:5] for k in (
+    """An mp4 from MuJoCo's offscreen renderer, in a child process: GL binds when mujoco is imported, so the child
+    takes ``MUJOCO_GL=egl`` unless the caller set a backend; no GL context or no imageio skips, with the reason."""
+    import os
+    import subprocess
+    import sys
+
+    from unitracker.motion.io import save_clip
+
+    short = dataclasses.replace(clips[0], **{k: getattr(clips[0], k)[:12] for k in (
         "joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")})
-    try:
-        render_clip_video(MujocoTracker(onnx_policy), short, tmp_path / "clip.mp4", width=64, height=48)
-    except RenderUnavailableError as e:
-        assert "imageio" in str(e) or "MUJOCO_GL" in str(e)
-        pytest.skip(f"no video here: {e}")
-    assert (tmp_path / "clip.mp4").stat().st_size > 0
+    clip_path = save_clip(short, tmp_path / "short.npz")
+    out = tmp_path / "clip.mp4"
+    env = os.environ | {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    result = subprocess.run([sys.executable, "-c", _RENDER_CHILD, str(onnx_policy.path), str(clip_path), str(out)],
+                            env=env, capture_output=True, text=True, timeout=600)
+    if result.returncode == 3:
+        pytest.skip(f"no video here (MUJOCO_GL={env['MUJOCO_GL']}): {result.stdout.strip()[-300:]}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert out.stat().st_size > 0
 
 
 def test_export_and_sim2sim_scripts_run(clips, tmp_path):
