@@ -90,7 +90,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         def record():
             records["body"].append(env.robot.body_pos_w.numpy()[envs][:, keypoints].copy())
             records["ref_body"].append(env.reference.ref_body_pos_w.numpy()[envs, 0][:, keypoints].copy())
-            records["joint_vel"].append(views.hinge_vel.numpy()[envs].copy())
+            records["joint_vel"].append(views.hinge_vel.cpu().numpy()[envs].copy())
             records["ref_joint_vel"].append(env.reference.ref_joint_vel.numpy()[envs, 0][:, actuated].copy())
 
         record()
@@ -102,7 +102,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                 record()
                 if on_step is not None:
                     on_step(env, batch)
-                reasons = env.done_reason.numpy()[envs]
+                reasons = env.done_reason.cpu().numpy()[envs]
                 newly = (ended_at < 0) & (reasons != 0)
                 failed |= newly & ((reasons & int(DoneReason.FALL | DoneReason.TRACKING | DoneReason.NONFINITE |
                                                   DoneReason.OVERFLOW)) != 0)
