@@ -54,3 +54,23 @@ _KINEMATICS = G1Kinematics()
 def env_clips():
     """Three clips of 3–5 s."""
     return [make_clip(f"test/{i}", 150 + 50 * i, seed=i) for i in range(3)]
+
+
+@pytest.fixture(scope="session")
+def train_script():
+    """``train_script(name)``: a train/ script as a module, imported as when run from train/ (the scripts import
+    each other by name)."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    scripts = str(Path(__file__).resolve().parents[1] / "train")
+
+    def load(name: str):
+        sys.path.insert(0, scripts)
+        try:
+            return importlib.import_module(name)
+        finally:
+            sys.path.remove(scripts)
+
+    return load

@@ -25,25 +25,14 @@ TINY_CVAE = ["--latent-dim", "8", "--kl-weight", "0.05", "--encoder-hidden-dims"
              "--decoder-hidden-dims", "32"]
 
 
-def import_script(name: str):
-    """A train/ script as a module (the scripts import each other by name, as when run from train/)."""
-    import importlib
-
-    sys.path.insert(0, str(REPO / "train"))
-    try:
-        return importlib.import_module(name)
-    finally:
-        sys.path.remove(str(REPO / "train"))
+@pytest.fixture(scope="module")
+def teacher_module(train_script):
+    return train_script("teacher")
 
 
 @pytest.fixture(scope="module")
-def teacher_module():
-    return import_script("teacher")
-
-
-@pytest.fixture(scope="module")
-def student_module():
-    return import_script("student")
+def student_module(train_script):
+    return train_script("student")
 
 
 def write_random_teacher(teacher_module, path: Path) -> Path:

@@ -4,7 +4,6 @@ train/adapt_compare.py plots it against a from-scratch run."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -31,24 +30,15 @@ TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--see
         "--residual.hidden-dims", "32", "--residual.critic-hidden-dims", "32"]
 
 
-def import_script(name: str):
-    """A train/ script as a module (the scripts import each other by name, as when run from train/)."""
-    sys.path.insert(0, str(REPO / "train"))
-    try:
-        return importlib.import_module(name)
-    finally:
-        sys.path.remove(str(REPO / "train"))
+@pytest.fixture(scope="module")
+def adapt_module(train_script):
+    return train_script("adapt")
 
 
 @pytest.fixture(scope="module")
-def adapt_module():
-    return import_script("adapt")
-
-
-@pytest.fixture(scope="module")
-def student_checkpoint(tmp_path_factory) -> Path:
+def student_checkpoint(tmp_path_factory, train_script) -> Path:
     """A student checkpoint as train/student.py writes it, with an untrained tiny MLP student."""
-    student_module = import_script("student")
+    student_module = train_script("student")
     args = student_module.Args(arch=StudentArch.MLP, device="cpu", env_count=4, mlp=MLPStudentConfig(hidden_dims=(32,)))
     network = build_student_network(args.arch, teacher_obs_dim=LAYOUT.teacher_size,
                                     student_obs_dim=LAYOUT.student_size,
@@ -87,7 +77,7 @@ def assert_states_equal(a, b, where: str = "state") -> None:
         assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), where
 
 
-def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module, student_checkpoint):
+def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module, student_checkpoint, train_script):
     import tyro
 
     split = tmp_path / "split"
@@ -155,7 +145,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     assert raw["layout"] == adapt_layout(LAYOUT, from_scratch=True) and raw["extra"]["student"] is None
     with pytest.raises(ValueError, match="from scratch"):
         policy_from_checkpoint(scratch / "checkpoint.pt", stand_in, residual=False)
-    compare = import_script("adapt_compare")
+    compare = train_script("adapt_compare")
     out = tmp_path / "compare.png"
     compare.main(compare.Args(adapt_dir=split, scratch_dir=scratch, out=out))
     assert out.stat().st_size > 10_000

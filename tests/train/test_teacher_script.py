@@ -3,23 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
 from pathlib import Path
 
 import torch
 
 from unitracker.learn.checkpoint import load_checkpoint
 
-REPO = Path(__file__).resolve().parents[2]
-
-
-def _teacher_module():
-    spec = importlib.util.spec_from_file_location("teacher_script", REPO / "train" / "teacher.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
-    spec.loader.exec_module(module)
-    return module
 
 
 def _args(module, run_dir: Path, iterations: int, resume: Path | None = None):
@@ -29,9 +18,9 @@ def _args(module, run_dir: Path, iterations: int, resume: Path | None = None):
                        save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model)
 
 
-def test_resumed_run_equals_uninterrupted_run(tmp_path):
+def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script):
     """Train 3 iterations straight, and 2 then resume for 1: the final checkpoints hold identical learners."""
-    module = _teacher_module()
+    module = train_script("teacher")
     module.main(_args(module, tmp_path / "straight", 3))
     module.main(_args(module, tmp_path / "split", 2))
     first = tmp_path / "split" / "checkpoint.pt"
