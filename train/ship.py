@@ -1,9 +1,12 @@
 """Strip a training checkpoint to what its policy needs to act (networks, normalisers, config, layout).
 
     python train/ship.py runs/teacher/checkpoint.pt checkpoints/teacher.pt
+    python train/ship.py runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt checkpoints/student.pt --deployable
 
 The result loads wherever the full checkpoint does (``train/evaluate.py``, ``train/student.py --teacher``,
 ``train/export.py``) but cannot resume training: optimiser, episode buffers, generators and env state are dropped.
+With ``--deployable`` a student also drops what only training reads (the CVAE's encoder of oracle observations):
+it still evaluates, exports and adapts, but can no longer be distilled further.
 """
 
 from __future__ import annotations
@@ -22,10 +25,17 @@ class Args:
     """A checkpoint of train/teacher.py, train/student.py or train/adapt.py."""
     target: tyro.conf.Positional[Path]
     """Where the stripped copy goes."""
+    deployable: bool = False
+    """A student checkpoint: also leave out the networks deployment does not use (the CVAE's encoder)."""
 
 
 def main(args: Args) -> None:
-    path = strip_checkpoint(args.source, args.target)
+    drop = ()
+    if args.deployable:
+        from unitracker.learn.cvae import CVAE
+
+        drop = CVAE.training_only
+    path = strip_checkpoint(args.source, args.target, drop_network=drop)
     print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB, from {args.source.stat().st_size / 2**20:.1f} MiB)")
 
 

@@ -91,6 +91,20 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert action.shape == (3, len(robot.ACTUATED_JOINT_NAMES)) and torch.isfinite(action).all()
     assert torch.equal(action, student(student_obs))
 
+    # Shipped without the encoder (deployment does not read it): the same deployed actions, a smaller file.
+    from unitracker.learn.checkpoint import strip_checkpoint
+    from unitracker.learn.cvae import CVAE
+
+    shipped = strip_checkpoint(checkpoint_path, tmp_path / "shipped.pt", drop_network=CVAE.training_only)
+    assert not any(k.startswith("encoder.") for k in torch.load(shipped, weights_only=True)["learner"]["network"])
+    obs_layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+    assert torch.equal(load_student(shipped, obs_layout, "cpu")(student_obs), action)
+    broken = torch.load(shipped, weights_only=True)
+    del broken["learner"]["network"]["decoder.0.weight"]
+    torch.save(broken, tmp_path / "broken.pt")
+    with pytest.raises(KeyError, match="decoder.0.weight"):
+        load_student(tmp_path / "broken.pt", obs_layout, "cpu")
+
     exported = subprocess.run([sys.executable, str(REPO / "train" / "export.py"), "--checkpoint", str(checkpoint_path),
                                "--out", str(tmp_path / "student.onnx"), "--check-count", "16"], capture_output=True,
                               text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)

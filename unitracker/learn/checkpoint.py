@@ -159,11 +159,16 @@ INFERENCE_EXTRA = ("student", "teacher_digest")
 """Extra entries a policy needs to act or be identified: an adapted policy's frozen student, a student's teacher."""
 
 
-def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> Path:
+def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
+                     drop_network: tuple[str, ...] = ()) -> Path:
     """Write a copy of a checkpoint that holds only what its policy needs to act, to ship or to commit.
 
     The optimiser moments, episode buffers, generators and env state go (a stripped checkpoint is not resumable);
     the iteration, config and layout stay, so every loader of the full checkpoint loads the stripped one.
+
+    Args:
+        drop_network: Name prefixes of ``learner["network"]`` entries to leave out as well (a CVAE student's
+            ``training_only`` encoder: its deployable loader accepts their absence).
 
     Raises:
         ValueError: if ``source`` is not a checkpoint of this format, or holds no networks.
@@ -173,6 +178,8 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> Pa
     if not isinstance(state, dict) or state.get("format") != _FORMAT:
         raise ValueError(f"{source} is not a unitracker checkpoint of format {_FORMAT}")
     learner = {key: value for key, value in state["learner"].items() if key in INFERENCE_LEARNER}
+    if drop_network and "network" in learner:
+        learner["network"] = {k: v for k, v in learner["network"].items() if not k.startswith(drop_network)}
     if not learner.keys() - {"normalizers"}:
         raise ValueError(f"{source} holds no networks (learner entries {sorted(state['learner'])})")
     return save_checkpoint(target, iteration=state["iteration"], learner=learner,

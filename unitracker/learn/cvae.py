@@ -125,6 +125,8 @@ class CVAE(nn.Module):
         action_dim: Action dimensions.
         config: Sizes and initialisation.
         reads_teacher_obs: True: training needs the oracle observation.
+        training_only: Parameter-name prefixes deployment does not use (the encoder): a deployable checkpoint
+            may leave them out.
         encoder: Oracle obs [N, teacher_obs_dim] -> residual mean and std, each [N, latent_dim].
         prior: Deployable obs [N, student_obs_dim] -> mean and std, each [N, latent_dim].
         decoder: [N, proprio_dim + latent_dim] -> action mean [N, action_dim].
@@ -132,6 +134,7 @@ class CVAE(nn.Module):
     """
 
     reads_teacher_obs = True
+    training_only = ("encoder.",)
 
     def __init__(self, teacher_obs_dim: int, student_obs_dim: int, proprio_dim: int, action_dim: int,
                  config: CVAEConfig = CVAEConfig(), *, generator: torch.Generator,

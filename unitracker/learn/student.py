@@ -40,6 +40,8 @@ class StudentNetwork(Protocol):
     action_dim: int
     reads_teacher_obs: bool
     """Whether :meth:`distill` and :meth:`rollout_action` read the oracle observation (else they get ``None``)."""
+    training_only: tuple[str, ...]
+    """Parameter-name prefixes :meth:`deploy` does not use; a deployable checkpoint may leave them out."""
     kl_weight: float
     """Weight of the KL term of the loss (0 for students without a latent)."""
     log_std: nn.Parameter
@@ -93,6 +95,7 @@ class MLPStudent(nn.Module):
     """
 
     reads_teacher_obs = False
+    training_only = ()
     kl_weight = 0.0
 
     def __init__(self, teacher_obs_dim: int, student_obs_dim: int, action_dim: int,
@@ -188,6 +191,7 @@ class DeployableStudent(nn.Module):
 
         Raises:
             ValueError: if the state has a normaliser for ``student_obs_key`` and this wrapper none, or the reverse.
+            KeyError: if the network state lacks a parameter deployment uses, or has one the network does not.
         """
         prefix = f"{student_obs_key}."
         normalizer_state = {key[len(prefix):]: value for key, value in state["normalizers"].items()
@@ -195,6 +199,10 @@ class DeployableStudent(nn.Module):
         if bool(normalizer_state) != isinstance(self.normalizer, ObsNormalizer):
             raise ValueError(f"the learner state {'has' if normalizer_state else 'lacks'} a normaliser of "
                              f"{student_obs_key!r} and this student {'lacks' if normalizer_state else 'has'} one")
-        self.network.load_state_dict(state["network"])
+        missing, unexpected = self.network.load_state_dict(state["network"], strict=False)
+        optional = tuple(self.network.training_only)
+        absent = [key for key in missing if not key.startswith(optional)] if optional else list(missing)
+        if absent or unexpected:
+            raise KeyError(f"student network state: missing {absent}, unexpected {list(unexpected)}")
         if normalizer_state:
             self.normalizer.load_state_dict(normalizer_state)
