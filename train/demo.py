@@ -91,7 +91,7 @@ def main(args: Args) -> None:
     wp.config.quiet = True
     checkpoint = args.checkpoint or shipped_checkpoint()
     deployable = is_deployable(checkpoint)
-    dataset = default_dataset(DatasetConfig(seed_count=args.seed_count))
+    dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=False))  # embedded only: no download
     clips = dataset.split_clips(Split(args.split))[:args.clip_count]
     families = {clip.name: dataset.manifest.entry(clip.name).family for clip in clips}
     print(f"policy {checkpoint} ({'deployable' if deployable else 'privileged teacher: Newton only'}); "

@@ -1,7 +1,7 @@
 """Strip a training checkpoint to what its policy needs to act (networks, normalisers, config, layout).
 
     python train/ship.py runs/teacher/checkpoint.pt checkpoints/teacher.pt
-    python train/ship.py runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt checkpoints/student.pt --deployable
+    python train/ship.py runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt checkpoints/student.pt --deployable --half
 
 The result loads wherever the full checkpoint does (``train/evaluate.py``, ``train/student.py --teacher``,
 ``train/export.py``) but cannot resume training: optimiser, episode buffers, generators and env state are dropped.
@@ -27,6 +27,8 @@ class Args:
     """Where the stripped copy goes."""
     deployable: bool = False
     """A student checkpoint: also leave out the networks deployment does not use (the CVAE's encoder)."""
+    half: bool = False
+    """Store the network weights as float16 (half the size; the policy acts with the rounded weights)."""
 
 
 def main(args: Args) -> None:
@@ -35,7 +37,7 @@ def main(args: Args) -> None:
         from unitracker.learn.cvae import CVAE
 
         drop = CVAE.training_only
-    path = strip_checkpoint(args.source, args.target, drop_network=drop)
+    path = strip_checkpoint(args.source, args.target, drop_network=drop, half=args.half)
     print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB, from {args.source.stat().st_size / 2**20:.1f} MiB)")
 
 

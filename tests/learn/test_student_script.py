@@ -99,6 +99,9 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert not any(k.startswith("encoder.") for k in torch.load(shipped, weights_only=True)["learner"]["network"])
     obs_layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
     assert torch.equal(load_student(shipped, obs_layout, "cpu")(student_obs), action)
+    halved = strip_checkpoint(checkpoint_path, tmp_path / "half.pt", drop_network=CVAE.training_only, half=True)
+    assert halved.stat().st_size < 0.6 * shipped.stat().st_size
+    assert torch.allclose(load_student(halved, obs_layout, "cpu")(student_obs), action, atol=1e-2)
     broken = torch.load(shipped, weights_only=True)
     del broken["learner"]["network"]["decoder.0.weight"]
     torch.save(broken, tmp_path / "broken.pt")

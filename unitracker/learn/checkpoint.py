@@ -160,7 +160,7 @@ INFERENCE_EXTRA = ("student", "teacher_digest")
 
 
 def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
-                     drop_network: tuple[str, ...] = ()) -> Path:
+                     drop_network: tuple[str, ...] = (), half: bool = False) -> Path:
     """Write a copy of a checkpoint that holds only what its policy needs to act, to ship or to commit.
 
     The optimiser moments, episode buffers, generators and env state go (a stripped checkpoint is not resumable);
@@ -169,6 +169,9 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
     Args:
         drop_network: Name prefixes of ``learner["network"]`` entries to leave out as well (a CVAE student's
             ``training_only`` encoder: its deployable loader accepts their absence).
+        half: Store the networks' floating-point weights as float16 (half the file; ``load_state_dict`` casts them
+            back to the module's float32, so the policy acts with weights rounded to 11 significant bits). The
+            normalisers keep their precision.
 
     Raises:
         ValueError: if ``source`` is not a checkpoint of this format, or holds no networks.
@@ -180,6 +183,10 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
     learner = {key: value for key, value in state["learner"].items() if key in INFERENCE_LEARNER}
     if drop_network and "network" in learner:
         learner["network"] = {k: v for k, v in learner["network"].items() if not k.startswith(drop_network)}
+    if half:
+        for key in ("actor_critic", "network"):
+            if key in learner:
+                learner[key] = {k: v.half() if v.is_floating_point() else v for k, v in learner[key].items()}
     if not learner.keys() - {"normalizers"}:
         raise ValueError(f"{source} holds no networks (learner entries {sorted(state['learner'])})")
     return save_checkpoint(target, iteration=state["iteration"], learner=learner,
