@@ -21,7 +21,6 @@ The last line printed is JSON: ``{"policy", "newton": {...}, "pd_replay": {...},
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -31,6 +30,9 @@ from typing import Literal
 import torch
 import tyro
 import warp as wp
+
+import export as export_script  # the sibling scripts: train/ is on the path when a script runs
+import sim2sim as sim2sim_script
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"
 
@@ -77,7 +79,9 @@ def is_deployable(checkpoint: Path) -> bool:
 
 def main(args: Args) -> None:
     if args.mujoco and args.video:
-        os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is first imported
+        from unitracker.eval.offscreen import prefer_egl
+
+        prefer_egl()
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.eval.metrics import summarize
     from unitracker.eval.policies import policy_from_checkpoint
@@ -135,9 +139,6 @@ def main(args: Args) -> None:
               "pd_replay": summary_line(replayed) if replayed else None, "mujoco": None}
 
     if args.mujoco and deployable:
-        import export as export_script
-        import sim2sim as sim2sim_script
-
         onnx_path = args.out_dir / "policy.onnx"
         export_script.main(export_script.Args(checkpoint=checkpoint, out=onnx_path))
         summary = args.out_dir / "mujoco" / "summary.json"

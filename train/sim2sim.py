@@ -15,7 +15,6 @@ and, as its last line, the JSON summary ``{"success_rate", "mpkpe_mm", "vel_dist
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,7 +52,9 @@ class Args:
 
 def main(args: Args) -> None:
     if args.video_clip is not None:
-        os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is first imported
+        from unitracker.eval.offscreen import prefer_egl
+
+        prefer_egl()
     from unitracker.eval.metrics import summarize
     from unitracker.eval.mujoco_sim import (
         MujocoSimConfig,

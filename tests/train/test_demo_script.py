@@ -22,3 +22,17 @@ def test_demo_tracks_with_the_shipped_policy_and_writes_its_outputs(tmp_path, tr
     assert result["newton"]["mpkpe_mm"] < result["pd_replay"]["mpkpe_mm"]
     for name in ("rollout.usdc", "newton/clips.csv", "newton/summary.json", "newton/summary.png"):
         assert (tmp_path / name).stat().st_size > 0, name
+
+
+def test_demo_with_the_shipped_student_also_plays_it_in_mujoco(tmp_path, train_script, capsys):
+    demo = train_script("demo")
+    student = SHIPPED_TEACHER.with_name("student.pt")
+    assert demo.is_deployable(student) and demo.shipped_checkpoint() == student
+    demo.main(demo.Args(checkpoint=student, clip_count=1, env_count=1, baseline=False, video=False, usd_robots=0,
+                        out_dir=tmp_path))
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["pd_replay"] is None and result["mujoco"]["clips"] == result["newton"]["clips"] == 1
+    assert result["mujoco"]["success_rate"] == result["newton"]["success_rate"] == 1.0
+    assert abs(result["mujoco"]["mpkpe_mm"] - result["newton"]["mpkpe_mm"]) < 10.0
+    for name in ("policy.onnx", "newton/clips.csv", "mujoco/clips.csv", "mujoco/summary.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
