@@ -71,6 +71,9 @@ class Args:
     """Checkpoint, tensorboard logs and the resolved config go here."""
     resume: Path | None = None
     """Checkpoint to continue from (``checkpoint.pt``: bitwise; ``portable.pt``: same learner, fresh envs)."""
+    init: Path | None = None
+    """Start a new run from the policy and normalisers of a checkpoint (e.g. the shipped ``checkpoints/teacher.pt``,
+    which has no optimiser state to resume): fresh optimiser, iteration 0, the curriculum from its start."""
     save_every: int = 50
     """Iterations between checkpoints."""
     eval_every: int = 100
@@ -114,6 +117,11 @@ def main(args: Args) -> None:
               distributed=context)
     layout = teacher_layout(env.obs_layout)
     start_iteration, penalty_scale = 0, args.curriculum.start
+    if args.init is not None:
+        initial = load_checkpoint(args.init, layout=layout, restore_global_rng=False)
+        ppo.actor_critic.load_state_dict(initial.learner["actor_critic"])
+        ppo.normalizers.load_state_dict(initial.learner["normalizers"])
+        log.print(f"initialised from {args.init} (its iteration {initial.iteration})")
     if args.resume is not None:
         resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
         checkpoint = load_checkpoint(resume, layout=layout)

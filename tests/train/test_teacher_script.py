@@ -11,10 +11,10 @@ from unitracker.learn.checkpoint import load_checkpoint
 
 
 
-def _args(module, run_dir: Path, iterations: int, resume: Path | None = None):
+def _args(module, run_dir: Path, iterations: int, resume: Path | None = None, init: Path | None = None):
     ppo = dataclasses.replace(module.PPOConfig(), steps_per_env=8, mini_batch_count=2, epoch_count=2)
     model = module.ActorCriticConfig(actor_hidden_dims=(32,), critic_hidden_dims=(32,))
-    return module.Args(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume,
+    return module.Args(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume, init=init,
                        save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model)
 
 
@@ -64,3 +64,11 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script):
     assert stored.iteration == 3 and stored.config == straight.config
     obs_layout = ObsLayout(body_count=30, joint_count=23, history_length=25, future_count=5)
     assert load_teacher(shipped, obs_layout, "cpu")[1] == load_teacher(full, obs_layout, "cpu")[1]
+
+    # A new run from the shipped file starts from its policy and normalisers: after one more iteration its
+    # normalisers have seen the three iterations of the shipped run and one of its own.
+    module.main(_args(module, tmp_path / "warm", 1, init=shipped))
+    warm = load_checkpoint(tmp_path / "warm" / "checkpoint.pt", layout=straight.layout, restore_global_rng=False)
+    assert warm.iteration == 1
+    count = "teacher.count"
+    assert warm.learner["normalizers"][count] > straight.learner["normalizers"][count] > 0
