@@ -18,9 +18,11 @@ torch.set_flush_denormal(True)
 @pytest.fixture(scope="session")
 def device() -> str:
     """The Warp device of the test suite."""
+    import logging
+
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING
     wp.init()
     return DEVICE
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -153,7 +154,7 @@ def main(args: Args) -> None:
     torch.set_flush_denormal(True)
     context = init_distributed(device=args.device)
     device = context.device
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     if args.ppo.normalize_obs or (args.ppo.actor_obs_key, args.ppo.critic_obs_key) != ("student", "critic"):
         raise SystemExit("the residual policy reads the raw 'student' and 'critic' observations and normalises them "
                          "itself: keep --ppo.normalize-obs False and the default observation keys")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import json
+import logging
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -166,7 +167,7 @@ def measure_reference(args: Args, world_count: int, library) -> dict:
 
 
 def main(args: Args) -> None:
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     wp.init()
     device = wp.get_device(args.device)
     if args.mode == "physics":

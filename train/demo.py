@@ -21,6 +21,7 @@ The last line printed is JSON: ``{"policy", "newton": {...}, "pd_replay": {...},
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -92,7 +93,7 @@ def main(args: Args) -> None:
     from unitracker.motion.library import MotionLibrary
 
     torch.set_flush_denormal(True)
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     checkpoint = args.checkpoint or shipped_checkpoint()
     deployable = is_deployable(checkpoint)
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=False))  # embedded only: no download

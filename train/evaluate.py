@@ -11,6 +11,7 @@ Metric definitions: :mod:`unitracker.eval.metrics`.
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -53,7 +54,7 @@ def main(args: Args) -> None:
     from unitracker.motion.library import MotionLibrary
 
     torch.set_flush_denormal(True)
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=args.real))
     clips = dataset.split_clips(Split(args.split))
     if not clips:

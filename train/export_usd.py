@@ -9,6 +9,7 @@ clip's end or its first failure. Opens in usdview, Omniverse or Blender.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,7 +45,7 @@ def main(args: Args) -> None:
     from unitracker.motion.library import MotionLibrary
 
     torch.set_flush_denormal(True)
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=args.real))
     by_name = {clip.name: clip for clip in dataset.clips}
     unknown = [name for name in args.clips if name not in by_name]

@@ -13,6 +13,7 @@ reference as a ghost.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -50,7 +51,7 @@ def main(args: Args) -> None:
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     start = time.perf_counter()
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=args.real))
     clips = dataset.split_clips(Split(args.split))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,7 +112,7 @@ def main(args: Args) -> None:
     torch.set_flush_denormal(True)
     context = init_distributed(device=args.device)
     device = context.device
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     run_dir = args.run_dir if args.run_dir is not None else default_run_dir(args)
     log = RankZeroLogger(context, run_dir / "tensorboard")
     seed = context.seed(args.seed)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -96,7 +97,7 @@ def main(args: Args) -> None:
     torch.set_flush_denormal(True)
     context = init_distributed(device=args.device)
     device = context.device
-    wp.config.quiet = True
+    wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     log = RankZeroLogger(context, args.run_dir / "tensorboard")
     seed = context.seed(args.seed)
 
