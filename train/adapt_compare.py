@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import tyro
 
 import adapt
-from unitracker.eval.curves import read_scalars
+from unitracker.eval.curves import finite_series, read_scalars
 
 _LENGTH, _RETURN, _WALL = "ppo/episode_length_mean", "ppo/episode_return_mean", "perf/train_wall_s"
 
@@ -46,9 +45,9 @@ class Args:
 def curves(series: dict[str, dict[int, float]], tag: str) -> tuple[list[int], list[float], list[float]]:
     """``(iterations, wall times [s], values)`` of ``tag`` at the iterations where it is finite (the episode
     statistics are NaN in iterations in which no episode ended)."""
-    values, wall = series[tag], series[_WALL]
-    steps = [step for step in sorted(values) if math.isfinite(values[step]) and step in wall]
-    return steps, [wall[step] for step in steps], [values[step] for step in steps]
+    wall = series[_WALL]
+    pairs = [(step, value) for step, value in zip(*finite_series(series[tag])) if step in wall]
+    return [step for step, _ in pairs], [wall[step] for step, _ in pairs], [value for _, value in pairs]
 
 
 def plot(path: Path, runs: dict[str, dict[str, dict[int, float]]], title: str) -> Path:

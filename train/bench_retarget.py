@@ -15,7 +15,6 @@ or fails.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -59,8 +58,7 @@ def main(args: Args) -> None:
     if not clips:
         raise SystemExit(f"no procedural clip lasts {args.duration_s} s")
     kinematics64 = TorchG1Kinematics(dtype=torch.float64)
-    per_frame = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
-    sources = [dataclasses.replace(c, **{k: getattr(c, k)[:frames] for k in per_frame}) for c in clips]
+    sources = [c.head(frames) for c in clips]
     targets = [align_ground(g1_targets(c, kinematics64)) for c in sources]
     kinematics = TorchG1Kinematics(device=device)
     wrists = [robot.JOINT_NAMES.index(n) for n in robot.JOINT_NAMES if "wrist" in n]

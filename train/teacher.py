@@ -145,12 +145,12 @@ def main(args: Args) -> None:
 
     def save(iteration: int) -> None:
         run_config = {"args": plain(args), "env": plain(config)}
-        env_state = env.state_dict()
-        save_checkpoint(checkpoint_path(context.rank), iteration=iteration, learner=ppo.state_dict(), layout=layout,
+        learner, env_state = ppo.state_dict(), env.state_dict()
+        save_checkpoint(checkpoint_path(context.rank), iteration=iteration, learner=learner, layout=layout,
                         config=run_config, extra={"env": env_state, "penalty_scale": penalty_scale})
         if context.is_main:
             # The same learner without the env arrays (~44 kB per env): small enough to move between machines.
-            save_checkpoint(args.run_dir / "portable.pt", iteration=iteration, learner=ppo.state_dict(),
+            save_checkpoint(args.run_dir / "portable.pt", iteration=iteration, learner=learner,
                             layout=layout, config=run_config,
                             extra={"sampler": env_state["sampler"], "penalty_scale": penalty_scale})
 

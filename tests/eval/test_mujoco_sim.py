@@ -283,8 +283,7 @@ def test_video_or_a_clear_skip(onnx_policy, clips, tmp_path):
 
     from unitracker.motion.io import save_clip
 
-    short = dataclasses.replace(clips[0], **{k: getattr(clips[0], k)[:12] for k in (
-        "joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")})
+    short = clips[0].head(12)
     clip_path = save_clip(short, tmp_path / "short.npz")
     out = tmp_path / "clip.mp4"
     env = os.environ | {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}

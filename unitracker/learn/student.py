@@ -200,8 +200,7 @@ class DeployableStudent(nn.Module):
             raise ValueError(f"the learner state {'has' if normalizer_state else 'lacks'} a normaliser of "
                              f"{student_obs_key!r} and this student {'lacks' if normalizer_state else 'has'} one")
         missing, unexpected = self.network.load_state_dict(state["network"], strict=False)
-        optional = tuple(self.network.training_only)
-        absent = [key for key in missing if not key.startswith(optional)] if optional else list(missing)
+        absent = [key for key in missing if not key.startswith(tuple(self.network.training_only))]
         if absent or unexpected:
             raise KeyError(f"student network state: missing {absent}, unexpected {list(unexpected)}")
         if normalizer_state:

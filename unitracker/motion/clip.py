@@ -10,13 +10,18 @@ Conventions inside unitracker (files may differ; readers convert at the boundary
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from unitracker import robot
 
-__all__ = ["MotionClip", "quat_conjugate", "quat_continuous", "quat_multiply", "finite_difference_velocities"]
+__all__ = ["FRAME_FIELDS", "MotionClip", "finite_difference_velocities", "quat_conjugate", "quat_continuous",
+           "quat_multiply"]
+
+FRAME_FIELDS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
+"""The per-frame arrays of a :class:`MotionClip` (leading axis: frames)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +62,10 @@ class MotionClip:
     def duration(self) -> float:
         """Duration [s] from the first to the last frame."""
         return (self.frame_count - 1) / self.fps
+
+    def head(self, frame_count: int) -> MotionClip:
+        """The clip's first ``frame_count`` frames (views of its arrays), same name and tags."""
+        return dataclasses.replace(self, **{key: getattr(self, key)[:frame_count] for key in FRAME_FIELDS})
 
     @property
     def root_pos_w(self) -> np.ndarray:

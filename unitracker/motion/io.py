@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from unitracker import robot
-from unitracker.motion.clip import MotionClip, quat_continuous
+from unitracker.motion.clip import FRAME_FIELDS, MotionClip, quat_continuous
 from unitracker.motion.validate import MotionFileError, ValidationConfig, default_kinematics, validate
 
 __all__ = [
@@ -59,7 +59,6 @@ _HOLOSOMA_FK_TOLERANCE = 0.03
 """Distance [m] within which holosoma's stored bodies must match our FK. Its G1 model's link offsets differ from
 ours by up to 1 cm (torso), so the exact 1 cm check would reject good files; 3 cm still catches a wrong layout."""
 
-_ARRAY_KEYS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
 
 
 class FileFormat(Enum):
@@ -195,10 +194,10 @@ def _fps(arrays: dict[str, np.ndarray], origin: str) -> float:
 
 
 def _clip_from_arrays(arrays, fmt: FileFormat, origin: str, name: str, **tags) -> MotionClip:
-    missing = [k for k in _ARRAY_KEYS if k not in arrays]
+    missing = [k for k in FRAME_FIELDS if k not in arrays]
     if missing:
         raise MotionFileError(f"{origin}: {fmt.value} npz without keys {missing}")
-    values = {k: np.asarray(arrays[k], dtype=np.float64) for k in _ARRAY_KEYS}
+    values = {k: np.asarray(arrays[k], dtype=np.float64) for k in FRAME_FIELDS}
     values["body_quat_w"] = wxyz_to_xyzw(values["body_quat_w"])
     names = {}
     if fmt is FileFormat.UNITRACKER:
@@ -425,7 +424,7 @@ def save_clip(clip: MotionClip, path: str | Path, *, file_format: FileFormat = F
     if file_format not in (FileFormat.UNITRACKER, FileFormat.MJLAB):
         raise ValueError(f"cannot write {file_format.value} files")
     dtype = np.float64 if file_format is FileFormat.UNITRACKER else np.float32
-    arrays = {k: np.asarray(getattr(clip, k), dtype=dtype) for k in _ARRAY_KEYS}
+    arrays = {k: np.asarray(getattr(clip, k), dtype=dtype) for k in FRAME_FIELDS}
     arrays["body_quat_w"] = xyzw_to_wxyz(arrays["body_quat_w"])
     arrays["fps"] = np.array([clip.fps], dtype=np.float64)
     if file_format is FileFormat.UNITRACKER:

@@ -14,11 +14,10 @@ import numpy as np
 import warp as wp
 
 from unitracker import robot
-from unitracker.motion.clip import MotionClip
+from unitracker.motion.clip import FRAME_FIELDS, MotionClip
 
 __all__ = ["MotionLibrary"]
 
-_ARRAY_FIELDS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
 _CLIP_FIELDS = ("clip_start", "clip_frame_count", "clip_fps", "clip_duration")
 _QUAT_NORM_TOLERANCE = 1e-3  # beyond this a quaternion is a data error, not rounding: refuse instead of normalising
 
@@ -169,13 +168,13 @@ class MotionLibrary:
         """Clip ``index`` read back from the device (float32 values, as the kernels see them)."""
         start = int(self.clip_start.numpy()[index])
         stop = start + int(self.clip_frame_count.numpy()[index])
-        frames = {name: getattr(self, name)[start:stop].numpy().copy() for name in _ARRAY_FIELDS}
+        frames = {name: getattr(self, name)[start:stop].numpy().copy() for name in FRAME_FIELDS}
         return MotionClip(name=self.clip_names[index], fps=float(self.clip_fps.numpy()[index]),
                           source="motion library", **frames)
 
     def memory_bytes(self) -> dict[str, int]:
         """Device memory [bytes] of each array, and their sum under ``"total"``."""
-        report = {name: int(getattr(self, name).capacity) for name in _CLIP_FIELDS + _ARRAY_FIELDS}
+        report = {name: int(getattr(self, name).capacity) for name in _CLIP_FIELDS + FRAME_FIELDS}
         report["total"] = sum(report.values())
         return report
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from unitracker import robot
-from unitracker.motion.clip import MotionClip, quat_conjugate, quat_continuous, quat_multiply
+from unitracker.motion.clip import FRAME_FIELDS, MotionClip, quat_conjugate, quat_continuous, quat_multiply
 
 __all__ = ["MotionFileError", "ValidationConfig", "breadth_first_body_order", "default_kinematics", "validate"]
 
@@ -114,7 +114,7 @@ def _check_shapes(clip: MotionClip, fail) -> None:
 
 
 def _check_finite(clip: MotionClip, fail) -> None:
-    for key in ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w"):
+    for key in FRAME_FIELDS:
         values = np.asarray(getattr(clip, key))
         bad = ~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1)
         if bad.any():
