@@ -2,13 +2,19 @@
 
     python train/bench.py --device cuda --num-envs 1024 4096 8192 16384                 # physics only
     python train/bench.py --device cuda --mode env --num-envs 1024 4096 8192 16384      # env and physics
+    python train/bench.py --device cuda --mode env --policy checkpoints/teacher.pt       # ... and a tracking policy
     python train/bench.py --device cuda --mode reference --num-envs 8192                # motion library
     python train/bench.py --device cpu --mode env --num-envs 4 16
 
 ``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
 default pose under PD. ``env``: the full captured tracking step (all kernels, zero actions, resets included) *and*
 physics-only on a simulator of the same settings, measured in the same run, with a per-stage breakdown (each stage
-run eagerly between device syncs) and, on CUDA, the time of every kernel. ``reference``: the reference-window
+run eagerly between device syncs) and, on CUDA, the time of every kernel. Zero actions make every robot fall, so
+every env resets every few steps: the worst case of the reset stages. With ``--policy`` the same env is also
+stepped with a trained policy's actions (computed outside the timed step, which is timed between syncs), the
+training regime of tracking robots and rare resets; its ratio is to the same physics-only run, and physics-only
+with robots standing under stiff PD (``physics`` mode's setting, two feet in contact as in tracking) is printed
+beside it. ``reference``: the reference-window
 kernel and time advance (k future frames) over the default dataset. Env-steps count robots: 4096 envs stepped once
 make 4096 env-steps. The last line printed is one JSON object. A benchmark prints measurements; it never passes or
 fails.
@@ -23,6 +29,7 @@ import logging
 import time
 from collections import defaultdict
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import tyro
@@ -51,6 +58,8 @@ class Args:
     """Future reference frames in ``reference`` mode."""
     seed_count: int = 25
     """Generator seeds per family of the procedural dataset (``env`` and ``reference`` modes)."""
+    policy: Path | None = None
+    """``env`` mode: a checkpoint whose policy also drives the env (teacher, student or adapted)."""
     sim: SimConfig = SimConfig()
     """Physics settings (``world_count`` is overridden by ``num_envs``)."""
 
@@ -142,6 +151,9 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     used = _used_mb(device)
     stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device)
     env_rate = world_count * args.steps / elapsed
+    tracking = {} if args.policy is None else measure_policy_env(args, env, world_count)
+    if tracking:
+        tracking["policy_env_over_physics"] = tracking["policy_env_steps_per_s"] / physics["control_steps_per_s"]
     result = {
         "num_envs": world_count,
         "env_steps_per_s": env_rate,
@@ -153,10 +165,42 @@ def measure_env(args: Args, world_count: int, library) -> dict:
         "gpu_mem_mb_per_1k_envs": None if used is None else (used - before) * 1000 / world_count,
         "stage_ms": stage_ms,
         "kernel_ms": kernel_ms,
+        **tracking,
     }
     del env
     gc.collect()
     return result
+
+
+def measure_policy_env(args: Args, env, world_count: int) -> dict:
+    """The env stepped by ``args.policy`` from a fresh reset: steps/s (each step timed between syncs, the policy
+    outside), the fraction of env-steps that ended an episode, and physics-only with robots standing under stiff PD."""
+    import torch
+
+    from unitracker.eval.policies import policy_from_checkpoint
+
+    device = wp.get_device(args.device)
+    act = policy_from_checkpoint(args.policy, env)
+    obs = env.reset()
+    with torch.inference_mode():
+        for _ in range(args.warmup_steps):
+            obs = env.step(act(obs))[0]
+        elapsed, ended = 0.0, torch.zeros((), dtype=torch.int64, device=env.action.device)
+        for _ in range(args.steps):
+            actions = act(obs)
+            wp.synchronize_device(device)
+            start = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(actions)
+            wp.synchronize_device(device)
+            elapsed += time.perf_counter() - start
+            ended += (terminated.bool() | truncated.bool()).sum()
+    standing = measure_physics(args, world_count, gain_scale=args.gain_scale)
+    rate = world_count * args.steps / elapsed
+    return {
+        "policy_env_steps_per_s": rate,
+        "standing_physics_control_steps_per_s": standing["control_steps_per_s"],
+        "policy_episode_end_fraction": int(ended) / (world_count * args.steps),
+    }
 
 
 def measure_reference(args: Args, world_count: int, library) -> dict:
@@ -188,6 +232,11 @@ def main(args: Args) -> None:
                 print(f"{r['num_envs']:>7} {r['env_steps_per_s']:>14,.0f} {r['physics_control_steps_per_s']:>16,.0f} "
                       f"{r['env_over_physics']:>6.2f} {r['gpu_mem_mb_per_1k_envs'] or float('nan'):>11.1f}")
                 print("        stage ms: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items()))
+                if args.policy is not None:
+                    print(f"        with {args.policy.name}: {r['policy_env_steps_per_s']:,.0f} env steps/s, "
+                          f"ratio {r['policy_env_over_physics']:.2f} (physics with robots standing: "
+                          f"{r['standing_physics_control_steps_per_s']:,.0f}/s), episodes ending on "
+                          f"{100 * r['policy_episode_end_fraction']:.2f} % of env-steps")
         else:
             results = [measure_reference(args, n, library) for n in args.num_envs]
             for r in results:

@@ -75,7 +75,7 @@ class Args:
     eval_every: int = 100
     """Iterations between evaluation sweeps (0: never)."""
     eval_clips: int = 64
-    """Train clips of the evaluation sweep (the first ones of the split)."""
+    """Train clips of the evaluation sweep (spread evenly over the split, so every family is scored)."""
     time_budget_s: float | None = None
     """Stop (with a checkpoint) when the next iteration would end past this wall time."""
     seed_count: int = 25

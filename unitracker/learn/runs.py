@@ -106,8 +106,17 @@ def load_teacher(path: Path, obs_layout, device: torch.device | str):
     return teacher, digest.hexdigest()
 
 
+def spread_indices(total: int, count: int) -> list[int]:
+    """``min(count, total)`` distinct indices in ``[0, total)`` spread evenly from the first on."""
+    count = min(count, total)
+    return [index * total // count for index in range(count)]
+
+
 def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0):
-    """Periodic evaluation: the first ``clip_count`` clips of ``library`` on a separate deterministic env.
+    """Periodic evaluation: ``clip_count`` clips spread evenly over ``library`` on a separate deterministic env.
+
+    The clips are every ``clip_count``-th of the library's order, not its first ones: a library lists its clips by
+    family, so a prefix would score only the first few families (for the default dataset the three easiest).
 
     Returns:
         ``run(prefix, policy) -> {f"{prefix}/success_rate", .../mpkpe_mm, .../vel_dist, .../acc_dist}``.
@@ -116,13 +125,13 @@ def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0
     from unitracker.eval.metrics import summarize
     from unitracker.eval.sweep import evaluation_config, sweep
 
-    count = min(clip_count, library.clip_count)
-    max_frames = int(library.clip_frame_count.numpy()[:count].max())
-    env = TrackingEnv(evaluation_config(train_env.config, count, max_frames=max_frames, noise_level=noise_level),
+    clips = spread_indices(library.clip_count, clip_count)
+    max_frames = int(library.clip_frame_count.numpy()[clips].max())
+    env = TrackingEnv(evaluation_config(train_env.config, len(clips), max_frames=max_frames, noise_level=noise_level),
                       library, device=str(train_env.device))
 
     def run(prefix: str, policy) -> dict[str, float]:
-        summary = summarize(sweep(env, list(range(count)), policy))
+        summary = summarize(sweep(env, clips, policy))
         return {f"{prefix}/success_rate": summary.success_rate, f"{prefix}/mpkpe_mm": summary.mpkpe_mm,
                 f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist}
 

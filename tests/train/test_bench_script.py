@@ -1,0 +1,26 @@
+"""train/bench.py's env mode at a tiny CPU size: it measures the zero-action env, the policy-driven env and both
+physics baselines, and reports them in its JSON last line. (A smoke test of the script, not a timing.)"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
+    bench = train_script("bench")
+    bench.main(bench.Args(device="cpu", mode="env", num_envs=(2,), steps=3, warmup_steps=1, profile_steps=1,
+                          seed_count=1, policy=REPO / "checkpoints" / "teacher.pt"))
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    (row,) = result["results"]
+    assert row["num_envs"] == 2
+    for key in ("env_steps_per_s", "physics_control_steps_per_s", "policy_env_steps_per_s",
+                "standing_physics_control_steps_per_s"):
+        assert row[key] > 0, key
+    assert row["env_over_physics"] == row["env_steps_per_s"] / row["physics_control_steps_per_s"]
+    assert row["policy_env_over_physics"] == row["policy_env_steps_per_s"] / row["physics_control_steps_per_s"]
+    assert 0.0 <= row["policy_episode_end_fraction"] <= 1.0
+    assert set(row["stage_ms"]) >= {"actions", "physics", "reference", "dones_rewards", "observations", "resets",
+                                    "student_obs"}
