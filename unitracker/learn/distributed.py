@@ -144,7 +144,7 @@ class RankZeroLogger:
         if context.is_main and log_dir is not None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(log_dir=os.fspath(log_dir))
+            self._writer = SummaryWriter(log_dir=os.fspath(log_dir), flush_secs=10)  # a killed run keeps its curves
 
     def print(self, message: str) -> None:
         """Print ``message`` on rank 0 (flushed)."""
