@@ -1,0 +1,65 @@
+"""train/ablate.py end to end at a tiny size on the CPU: two values trained side by side from the shipped teacher,
+each evaluated, the table written; a second call resumes each run from its checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+TINY_STUDENT = ["--teacher", str(REPO / "checkpoints" / "teacher.pt"), "--env-count", "2", "--iterations", "1",
+                "--eval-every", "0", "--dagger.steps-per-env", "4", "--dagger.epoch-count", "1",
+                "--dagger.mini-batch-count", "1", "--encoder-hidden-dims", "16", "--prior-hidden-dims", "16",
+                "--decoder-hidden-dims", "16", "--mlp.hidden-dims", "16"]
+
+
+@pytest.fixture(scope="module")
+def ablate(train_script):
+    return train_script("ablate")
+
+
+def test_split_argv_forwards_what_follows_the_double_dash(ablate):
+    assert ablate.split_argv(["arch", "--parallel", "--", "--env-count", "8"]) == (["arch", "--parallel"],
+                                                                                  ["--env-count", "8"])
+    assert ablate.split_argv(["kl"]) == (["kl"], [])
+
+
+def test_sweeps_are_the_papers_ablations(ablate):
+    assert ablate.SWEEPS["latent"] == ("--latent-dim", ("32", "64", "128", "256"))
+    assert ablate.SWEEPS["future"] == ("--future-count", ("1", "5", "10", "20"))
+    assert ablate.SWEEPS["kl"] == ("--kl-weight", ("1", "0.1", "0.01", "0.001"))
+
+
+def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, capsys):
+    args = ablate.Args(sweep="arch", device="cpu", parallel=True, splits=("train",), noise_levels=(0,),
+                       eval_env_count=2, seed_count=1, families=("idle_sway",), runs_dir=tmp_path / "runs",
+                       out_dir=tmp_path / "out")
+    rows = ablate.main(args, TINY_STUDENT)
+    assert [(r["value"], r["noise_level"]) for r in rows] == [("cvae", 0), ("mlp", 0)]
+    for row in rows:
+        assert row["iterations"] == 1 and row["clips"] == 1 and 0.0 <= row["success_rate"] <= 1.0
+        assert row["mpkpe_mm"] > 0.0
+    for value in ("cvae", "mlp"):
+        config = json.loads((tmp_path / "runs" / "arch" / value / "config.json").read_text())
+        assert config["args"]["arch"] == value and config["args"]["env_count"] == 2
+    with open(tmp_path / "out" / "arch" / "results.csv", newline="") as file:
+        assert len(list(csv.DictReader(file))) == 2
+    assert "| mlp | 1 |" in (tmp_path / "out" / "arch" / "table.md").read_text()
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sweep"] == "arch"
+
+    # Called again with more iterations, each value continues from its checkpoint; scored at another noise level.
+    more = [*TINY_STUDENT[:TINY_STUDENT.index("--iterations") + 1], "2",
+            *TINY_STUDENT[TINY_STUDENT.index("--iterations") + 2:]]
+    rows = ablate.main(ablate.Args(**{**vars(args), "noise_levels": (2,), "parallel": False}), more)
+    assert [(r["value"], r["iterations"], r["noise_level"]) for r in rows] == [("cvae", 2, 2), ("mlp", 2, 2)]
+    assert "resumed" in (tmp_path / "runs" / "arch" / "mlp" / "train.log").read_text()
+
+
+def test_a_failing_run_is_reported_with_its_log(ablate, tmp_path):
+    args = ablate.Args(sweep="latent", values=("8",), device="cpu", seed_count=1, families=("idle_sway",),
+                       runs_dir=tmp_path / "runs", out_dir=tmp_path / "out")
+    with pytest.raises(RuntimeError, match="exited with"):
+        ablate.main(args, ["--teacher", str(tmp_path / "missing.pt"), "--env-count", "2", "--iterations", "1"])

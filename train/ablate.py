@@ -1,0 +1,172 @@
+"""The stage-2 ablations of the paper, one command each: a student per value at equal budgets, each one evaluated.
+
+    python train/ablate.py latent -- --time-budget-s 900        # CVAE latent size 32 / 64 / 128 / 256
+    python train/ablate.py future -- --time-budget-s 900        # future reference window 1 / 5 / 10 / 20
+    python train/ablate.py kl -- --time-budget-s 900            # KL weight 1 / 0.1 / 0.01 / 0.001
+    python train/ablate.py arch --noise-levels 0 1 2 -- --time-budget-s 900   # CVAE against MLP-DAgger
+    python train/ablate.py latent --values 32 64 --parallel -- --env-count 2048 --time-budget-s 600
+
+Everything after ``--`` goes to every ``train/student.py`` run unchanged (teacher, env count, budget, iterations,
+...), so the values differ in the swept flag alone. Each value trains in ``<runs-dir>/<sweep>/<value>``; a value
+whose directory already holds a checkpoint resumes from it (``--time-budget-s`` then buys the same time again for
+each value, so a cut sweep continues evenly). Then ``train/evaluate.py`` scores each student on every split and
+observation-noise level asked for. ``--parallel`` runs all trainings at once, one process each, then all evaluations
+(on a GPU that one run does not fill; the runs then share it, and each run's samples/s says so).
+``<out-dir>/<sweep>/`` receives ``results.csv``, ``results.json`` and ``table.md``: SR, MPKPE, Vel-Dist and Acc-Dist
+per value, split and noise level, beside each run's iterations and the wall time of its last training command.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+SCRIPTS = Path(__file__).resolve().parent
+SWEEPS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "latent": ("--latent-dim", ("32", "64", "128", "256")),
+    "future": ("--future-count", ("1", "5", "10", "20")),
+    "kl": ("--kl-weight", ("1", "0.1", "0.01", "0.001")),
+    "arch": ("--arch", ("cvae", "mlp")),
+}
+"""Sweep name -> (train/student.py flag, the paper's values)."""
+METRICS = ("success_rate", "mpkpe_mm", "vel_dist", "acc_dist")
+
+
+@dataclass(frozen=True)
+class Args:
+    sweep: tyro.conf.Positional[Literal["latent", "future", "kl", "arch"]]
+    """Which ablation."""
+    values: tuple[str, ...] = ()
+    """Values to run (default: the paper's, see ``SWEEPS``)."""
+    device: str = "cuda"
+    """Device of the trainings and evaluations."""
+    parallel: bool = False
+    """Train every value at once, one process each, then run every evaluation at once; otherwise one by one."""
+    splits: tuple[Literal["train", "test"], ...] = ("train", "test")
+    """Splits each student is evaluated on."""
+    noise_levels: tuple[int, ...] = (0,)
+    """Observation-noise levels of the evaluation (each student is trained at its own ``--noise-level``)."""
+    eval_env_count: int = 1024
+    """Clips played at once by the evaluation."""
+    seed_count: int = 25
+    """Generator seeds per family of the procedural dataset (training and evaluation)."""
+    families: tuple[str, ...] | None = None
+    """Procedural families of the dataset, training and evaluation (``None``: all)."""
+    runs_dir: Path = Path("runs/ablate")
+    """Run directories go to ``<runs-dir>/<sweep>/<value>``."""
+    out_dir: Path = Path("out/ablate")
+    """Evaluations and tables go to ``<out-dir>/<sweep>/``."""
+
+
+def dataset_flags(args: Args) -> list[str]:
+    flags = ["--seed-count", str(args.seed_count)]
+    return flags + (["--families", *args.families] if args.families else [])
+
+
+def training_command(args: Args, flag: str, value: str, run_dir: Path, student_flags: list[str]) -> list[str]:
+    """The train/student.py command of one value (resuming the run directory's checkpoint if there is one)."""
+    command = [sys.executable, str(SCRIPTS / "student.py"), "--device", args.device, *dataset_flags(args),
+               *student_flags, flag, value, "--run-dir", str(run_dir)]
+    if (run_dir / "checkpoint.pt").exists():
+        command += ["--resume", str(run_dir / "checkpoint.pt")]
+    return command
+
+
+def last_json(text: str) -> dict:
+    """The last line of a script's output that is a JSON object (the scripts end with one)."""
+    for line in reversed(text.splitlines()):
+        if line.startswith("{"):
+            return json.loads(line)
+    raise ValueError("the output holds no JSON line")
+
+
+def run_logged(commands: list[list[str]], logs: list[Path], *, parallel: bool) -> list[str]:
+    """Run ``commands`` (all at once or one by one), each one's output to its log; their outputs.
+
+    Raises:
+        RuntimeError: naming the first command that failed and the end of its log.
+    """
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(SCRIPTS.parent),
+                                                                     os.environ.get("PYTHONPATH")]))}
+
+    def start(command: list[str], log: Path) -> subprocess.Popen:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        return subprocess.Popen(command, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env)
+
+    if parallel:
+        codes = [process.wait() for process in [start(c, log) for c, log in zip(commands, logs)]]
+    else:
+        codes = [start(c, log).wait() for c, log in zip(commands, logs)]
+    for command, log, code in zip(commands, logs, codes):
+        if code != 0:
+            raise RuntimeError(f"{' '.join(command)} exited with {code}; {log} ends:\n{log.read_text()[-3000:]}")
+    return [log.read_text() for log in logs]
+
+
+def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
+    """``results.csv``, ``results.json`` and ``table.md`` of the sweep's rows."""
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = [directory / "results.csv", directory / "results.json", directory / "table.md"]
+    with open(paths[0], "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    paths[1].write_text(json.dumps(rows, indent=1))
+    lines = [f"# {title}", "", "| value | iterations | train wall s | split | noise | SR | MPKPE mm | Vel-Dist | "
+             "Acc-Dist |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['value']} | {r['iterations']} | {r['train_wall_s']:.0f} | {r['split']} | {r['noise_level']} "
+                     f"| {100 * r['success_rate']:.1f} % | {r['mpkpe_mm']:.1f} | {r['vel_dist']:.3f} | "
+                     f"{r['acc_dist']:.2f} |")
+    paths[2].write_text("\n".join(lines) + "\n")
+    return paths
+
+
+def main(args: Args, student_flags: list[str]) -> list[dict]:
+    flag, paper_values = SWEEPS[args.sweep]
+    values = list(args.values or paper_values)
+    run_dirs = [args.runs_dir / args.sweep / value for value in values]
+    trained = run_logged([training_command(args, flag, value, run_dir, student_flags)
+                          for value, run_dir in zip(values, run_dirs)],
+                         [run_dir / "train.log" for run_dir in run_dirs], parallel=args.parallel)
+    ends = [last_json(output) for output in trained]
+    out = args.out_dir / args.sweep
+    jobs = [(value, run_dir, end, split, level) for value, run_dir, end in zip(values, run_dirs, ends)
+            for split in args.splits for level in args.noise_levels]
+    eval_dirs = [out / value / f"{split}_noise{level}" for value, _, _, split, level in jobs]
+    scored = run_logged([[sys.executable, str(SCRIPTS / "evaluate.py"), "--checkpoint", str(run_dir / "checkpoint.pt"),
+                          "--device", args.device, "--split", split, "--noise-level", str(level), "--env-count",
+                          str(args.eval_env_count), *dataset_flags(args), "--out-dir", str(eval_dir)]
+                         for (_, run_dir, _, split, level), eval_dir in zip(jobs, eval_dirs)],
+                        [eval_dir / "log.txt" for eval_dir in eval_dirs], parallel=args.parallel)
+    rows = []
+    for (value, _, end, split, level), output in zip(jobs, scored):
+        summary = last_json(output)
+        rows.append({"sweep": args.sweep, "value": value, "iterations": end["iteration"],
+                     "train_wall_s": end["wall_s"], "split": split, "noise_level": level,
+                     **{metric: summary[metric] for metric in METRICS}, "clips": summary["clips"]})
+    for path in write_tables(out, rows, f"Ablation {args.sweep} ({flag}), student flags: {' '.join(student_flags)}"):
+        print(f"wrote {path}")
+    print(json.dumps({"sweep": args.sweep, "results": rows}))
+    return rows
+
+
+def split_argv(argv: list[str]) -> tuple[list[str], list[str]]:
+    """This script's flags and, after ``--``, those passed to every train/student.py run."""
+    if "--" in argv:
+        cut = argv.index("--")
+        return argv[:cut], argv[cut + 1:]
+    return argv, []
+
+
+if __name__ == "__main__":
+    own, forwarded = split_argv(sys.argv[1:])
+    main(tyro.cli(Args, args=own), forwarded)
