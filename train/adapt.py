@@ -10,7 +10,8 @@
 The paper's stage-3 setup (:mod:`unitracker.learn.residual`): the student of ``--student`` is frozen, a residual
 decoder on the whole deployable observation (proprio history and explicit future reference) adds ``ã`` to its
 action, and only the decoder, a critic on the privileged critic observation and the exploration log-std train, by
-PPO with the stage-1 reward table (penalties at full scale, as at the end of the stage-1 curriculum). The env is the
+PPO with the stage-1 reward table (penalties at full scale, as at the end of the stage-1 curriculum; from scratch the
+stage-1 penalty curriculum runs again, see ``--penalty-curriculum``). The env is the
 student's (dynamics randomisation; deployable observation noise ``--noise-level``, 0 by default) with the motion
 library built from the chosen clips only, so the adaptive start sampler draws from them alone. ``--from-scratch``
 trains the same network with no student (``a_final = ã``), same observations and reward: the paper's comparison.
@@ -40,6 +41,7 @@ import warp as wp
 
 from unitracker.env import TrackingEnv, student_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger, init_distributed
 from unitracker.learn.ppo import PPOConfig
 from unitracker.learn.residual import (
@@ -109,6 +111,11 @@ class Args:
     ppo: PPOConfig = PPOConfig(actor_obs_key="student", critic_obs_key="critic", normalize_obs=False)
     """PPO settings; the residual policy normalises its raw inputs itself (``--residual.normalize-obs``)."""
     residual: ResidualConfig = ResidualConfig()
+    penalty_curriculum: bool | None = None
+    """Scale the penalties by the stage-1 curriculum (``None``: on from scratch, where a random policy at full
+    penalties learns to fall at once; off for adaptation, whose student already stays up)."""
+    curriculum: Curriculum = Curriculum()
+    """The penalty curriculum, when on."""
 
 
 def worst_clips(csv_path: Path, count: int) -> list[str]:
@@ -186,7 +193,8 @@ def main(args: Args) -> None:
     ppo = residual_ppo(policy, env.env_count, dataclasses.replace(args.ppo, seed=args.seed), device=device,
                        distributed=context)
     layout = adapt_layout(obs_layout, from_scratch=args.from_scratch)
-    start_iteration, wall_s = 0, 0.0
+    curriculum = args.from_scratch if args.penalty_curriculum is None else args.penalty_curriculum
+    start_iteration, wall_s, penalty_scale = 0, 0.0, args.curriculum.start if curriculum else 1.0
     if args.resume is not None:
         resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
         checkpoint = load_checkpoint(resume, layout=layout)
@@ -197,7 +205,9 @@ def main(args: Args) -> None:
         ppo.load_state_dict(checkpoint.learner)
         env.load_state_dict(checkpoint.extra["env"])
         start_iteration, wall_s = checkpoint.iteration, float(checkpoint.extra["wall_s"])
+        penalty_scale = float(checkpoint.extra["penalty_scale"])
         log.print(f"resumed {args.resume} at iteration {start_iteration}")
+    env.set_penalty_scale(penalty_scale)
     run_config = {"args": plain(args), "env": plain(config), "clips": clip_names,
                   "student_digest": None if record is None else record["digest"]}
     if context.is_main:
@@ -208,7 +218,8 @@ def main(args: Args) -> None:
         # Rank 0's file is the run's checkpoint; other ranks keep their own env state (their envs differ) beside it.
         path = run_dir / ("checkpoint.pt" if context.rank == 0 else f"checkpoint.rank{context.rank}.pt")
         save_checkpoint(path, iteration=iteration, learner=ppo.state_dict(), layout=layout, config=run_config,
-                        extra={"env": env.state_dict(), "student": record, "wall_s": wall_s})
+                        extra={"env": env.state_dict(), "student": record, "wall_s": wall_s,
+                               "penalty_scale": penalty_scale})
 
     evaluate = None
     if args.eval_every > 0 and context.is_main:
@@ -234,12 +245,15 @@ def main(args: Args) -> None:
         t2 = time.perf_counter()
         iteration_s = t2 - t0
         wall_s += iteration_s
+        if curriculum:
+            penalty_scale = args.curriculum.next_scale(penalty_scale, stats["episode_length_mean"])
+            env.set_penalty_scale(penalty_scale)
 
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, t0, t1, t2) | {"perf/train_wall_s": wall_s,
-                    "adapt/residual_rms": _residual_rms(policy, ppo)}
+                    "adapt/residual_rms": _residual_rms(policy, ppo), "curriculum/penalty_scale": penalty_scale}
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", lambda o: policy(o["student"]))
             if not student_scored:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import warp as wp
 
 from unitracker.env import TrackingEnv, teacher_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger, init_distributed
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
 from unitracker.learn.ppo import PPO, PPOConfig
@@ -42,20 +42,6 @@ from unitracker.learn.runs import (
 )
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
 from unitracker.motion.library import MotionLibrary
-
-
-@dataclass(frozen=True)
-class Curriculum:
-    """Penalty curriculum: the scale of the regularisation and penalty rewards grows while episodes are long."""
-
-    start: float = 0.1
-    """Initial scale."""
-    growth: float = 1.05
-    """Multiplier per iteration whose mean episode length exceeds ``length_threshold``."""
-    decay: float = 0.98
-    """Multiplier per iteration below ``length_threshold / 2``."""
-    length_threshold: float = 150.0
-    """[control steps] mean episode length above which the penalties grow."""
 
 
 @dataclass(frozen=True)
@@ -176,13 +162,7 @@ def main(args: Args) -> None:
         t2 = time.perf_counter()
         iteration_s = t2 - t0
 
-        length = stats["episode_length_mean"]  # NaN when no episode ended: all ran the whole rollout
-        length = float("inf") if math.isnan(length) else length
-        c = args.curriculum
-        if length > c.length_threshold:
-            penalty_scale = min(1.0, penalty_scale * c.growth)
-        elif length < c.length_threshold / 2:
-            penalty_scale = max(c.start, penalty_scale * c.decay)
+        penalty_scale = args.curriculum.next_scale(penalty_scale, stats["episode_length_mean"])
         env.set_penalty_scale(penalty_scale)
 
         samples = args.ppo.steps_per_env * env.env_count * context.world_size

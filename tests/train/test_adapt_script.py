@@ -143,6 +143,8 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
                                                         "--iterations", "1", "--eval-every", "0"]))
     raw = torch.load(scratch / "checkpoint.pt", weights_only=True)
     assert raw["layout"] == adapt_layout(LAYOUT, from_scratch=True) and raw["extra"]["student"] is None
+    # From scratch the penalties start at the curriculum's scale; adaptation keeps them at full scale.
+    assert raw["extra"]["penalty_scale"] < 1.0 and b["extra"]["penalty_scale"] == 1.0
     with pytest.raises(ValueError, match="from scratch"):
         policy_from_checkpoint(scratch / "checkpoint.pt", stand_in, residual=False)
     compare = train_script("adapt_compare")
