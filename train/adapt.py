@@ -193,8 +193,8 @@ def main(args: Args) -> None:
     ppo = residual_ppo(policy, env.env_count, dataclasses.replace(args.ppo, seed=args.seed), device=device,
                        distributed=context)
     layout = adapt_layout(obs_layout, from_scratch=args.from_scratch)
-    curriculum = args.from_scratch if args.penalty_curriculum is None else args.penalty_curriculum
-    start_iteration, wall_s, penalty_scale = 0, 0.0, args.curriculum.start if curriculum else 1.0
+    use_curriculum = args.from_scratch if args.penalty_curriculum is None else args.penalty_curriculum
+    start_iteration, wall_s, penalty_scale = 0, 0.0, args.curriculum.start if use_curriculum else 1.0
     if args.resume is not None:
         resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
         checkpoint = load_checkpoint(resume, layout=layout)
@@ -245,7 +245,7 @@ def main(args: Args) -> None:
         t2 = time.perf_counter()
         iteration_s = t2 - t0
         wall_s += iteration_s
-        if curriculum:
+        if use_curriculum:
             penalty_scale = args.curriculum.next_scale(penalty_scale, stats["episode_length_mean"])
             env.set_penalty_scale(penalty_scale)
 

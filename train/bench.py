@@ -14,10 +14,9 @@ every env resets every few steps: the worst case of the reset stages. With ``--p
 stepped with a trained policy's actions (computed outside the timed step, which is timed between syncs), the
 training regime of tracking robots and rare resets; its ratio is to the same physics-only run, and physics-only
 with robots standing under stiff PD (``physics`` mode's setting, two feet in contact as in tracking) is printed
-beside it. ``reference``: the reference-window
-kernel and time advance (k future frames) over the default dataset. Env-steps count robots: 4096 envs stepped once
-make 4096 env-steps. The last line printed is one JSON object. A benchmark prints measurements; it never passes or
-fails.
+beside it. ``reference``: the reference-window kernel and time advance (k future frames) over the default dataset.
+Env-steps count robots: 4096 envs stepped once make 4096 env-steps. The last line printed is one JSON object. A
+benchmark prints measurements; it never passes or fails.
 """
 
 from __future__ import annotations
@@ -151,9 +150,8 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     used = _used_mb(device)
     stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device)
     env_rate = world_count * args.steps / elapsed
-    tracking = {} if args.policy is None else measure_policy_env(args, env, world_count)
-    if tracking:
-        tracking["policy_env_over_physics"] = tracking["policy_env_steps_per_s"] / physics["control_steps_per_s"]
+    tracking = {} if args.policy is None else measure_policy_env(args, env, world_count,
+                                                                  physics["control_steps_per_s"])
     result = {
         "num_envs": world_count,
         "env_steps_per_s": env_rate,
@@ -172,9 +170,10 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     return result
 
 
-def measure_policy_env(args: Args, env, world_count: int) -> dict:
+def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -> dict:
     """The env stepped by ``args.policy`` from a fresh reset: steps/s (each step timed between syncs, the policy
-    outside), the fraction of env-steps that ended an episode, and physics-only with robots standing under stiff PD."""
+    outside) and its ratio to ``physics_rate`` (physics-only control steps/s of the same run), the fraction of
+    env-steps that ended an episode, and physics-only with robots standing under stiff PD."""
     import torch
 
     from unitracker.eval.policies import policy_from_checkpoint
@@ -198,6 +197,7 @@ def measure_policy_env(args: Args, env, world_count: int) -> dict:
     rate = world_count * args.steps / elapsed
     return {
         "policy_env_steps_per_s": rate,
+        "policy_env_over_physics": rate / physics_rate,
         "standing_physics_control_steps_per_s": standing["control_steps_per_s"],
         "policy_episode_end_fraction": int(ended) / (world_count * args.steps),
     }
