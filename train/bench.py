@@ -9,12 +9,14 @@
 ``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
 default pose under PD. ``env``: the full captured tracking step (all kernels, zero actions, resets included) *and*
 physics-only on a simulator of the same settings, measured in the same run, with a per-stage breakdown (each stage
-run eagerly between device syncs) and, on CUDA, the time of every kernel. Zero actions make every robot fall, so
-every env resets every few steps: the worst case of the reset stages. With ``--policy`` the same env is also
-stepped with a trained policy's actions (computed outside the timed step, which is timed between syncs), the
-training regime of tracking robots and rare resets; its ratio is to the same physics-only run, and physics-only
-with robots standing under stiff PD (``physics`` mode's setting, two feet in contact as in tracking) is printed
-beside it. ``reference``: the reference-window kernel and time advance (k future frames) over the default dataset.
+run eagerly between device syncs) and, on CUDA, the time of every kernel, and all stages but the physics replayed as
+one graph on the env's own state (the full step's time minus theirs is the physics in the state the env visits;
+their share is the env's own cost). Zero actions make every robot fall, so every env resets every few steps: the
+worst case of the reset stages. With ``--policy`` the same env is also stepped with a trained policy's actions
+(computed outside the timed step, which is timed between syncs), the training regime of tracking robots and rare
+resets; its ratio is to the same physics-only run, and physics-only with robots standing under stiff PD (``physics``
+mode's setting, two feet in contact as in tracking) is printed beside it. ``reference``: the reference-window kernel
+and time advance (k future frames) over the default dataset.
 Env-steps count robots: 4096 envs stepped once make 4096 env-steps. The last line printed is one JSON object. A
 benchmark prints measurements; it never passes or fails.
 """
@@ -112,6 +114,27 @@ def _train_library(args: Args, device):
     return MotionLibrary.from_clips(dataset.split_clips(Split.TRAIN), device=device)
 
 
+def _time_env_kernels(env, steps: int, device) -> float:
+    """Seconds per control step of every stage but the physics, recorded as one graph on CUDA (eager on the CPU).
+
+    Replayed on the env's own state, so the full step's time minus this one is its physics in the state the env
+    actually visits (fallen robots and their contacts included), which physics-only of a standing robot is not.
+    """
+    kernels = [stage for name, stage in env.stages() if name != "physics"]
+
+    def step():
+        for stage in kernels:
+            stage()
+
+    if device.is_cuda:
+        with wp.ScopedCapture(device=device) as capture:
+            step()
+        graph = capture.graph
+        step = lambda: wp.capture_launch(graph)  # noqa: E731
+    step()
+    return _timed(step, steps, device) / steps
+
+
 def _profile_env(env, steps: int, device) -> tuple[dict, dict]:
     """Mean ms per stage over eager steps, and on CUDA the mean ms per kernel."""
     stage_ms: dict[str, float] = defaultdict(float)
@@ -149,6 +172,7 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     elapsed = _timed(lambda: env.step(), args.steps, device)
     used = _used_mb(device)
     stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device)
+    kernels_s = _time_env_kernels(env, args.steps, device)
     env_rate = world_count * args.steps / elapsed
     tracking = {} if args.policy is None else measure_policy_env(args, env, world_count,
                                                                   physics["control_steps_per_s"])
@@ -159,6 +183,8 @@ def measure_env(args: Args, world_count: int, library) -> dict:
         "env_over_physics": env_rate / physics["control_steps_per_s"],
         "ms_per_env_step": 1e3 * elapsed / args.steps,
         "ms_per_physics_step": physics["ms_per_control_step"],
+        "ms_env_kernels": 1e3 * kernels_s,
+        "physics_share_of_env_step": 1.0 - kernels_s * args.steps / elapsed,
         "gpu_mem_mb": None if used is None else used - before,
         "gpu_mem_mb_per_1k_envs": None if used is None else (used - before) * 1000 / world_count,
         "stage_ms": stage_ms,
@@ -231,6 +257,8 @@ def main(args: Args) -> None:
             for r in results:
                 print(f"{r['num_envs']:>7} {r['env_steps_per_s']:>14,.0f} {r['physics_control_steps_per_s']:>16,.0f} "
                       f"{r['env_over_physics']:>6.2f} {r['gpu_mem_mb_per_1k_envs'] or float('nan'):>11.1f}")
+                print(f"        env kernels (all but physics, one graph): {r['ms_env_kernels']:.3f} ms of "
+                      f"{r['ms_per_env_step']:.3f} ms per step; physics share {r['physics_share_of_env_step']:.2f}")
                 print("        stage ms: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items()))
                 if args.policy is not None:
                     print(f"        with {args.policy.name}: {r['policy_env_steps_per_s']:,.0f} env steps/s, "

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -22,5 +24,7 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     assert row["env_over_physics"] == row["env_steps_per_s"] / row["physics_control_steps_per_s"]
     assert row["policy_env_over_physics"] == row["policy_env_steps_per_s"] / row["physics_control_steps_per_s"]
     assert 0.0 <= row["policy_episode_end_fraction"] <= 1.0
+    assert row["ms_env_kernels"] > 0
+    assert row["physics_share_of_env_step"] == pytest.approx(1.0 - row["ms_env_kernels"] / row["ms_per_env_step"])
     assert set(row["stage_ms"]) >= {"actions", "physics", "reference", "dones_rewards", "observations", "resets",
                                     "student_obs"}
