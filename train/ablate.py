@@ -14,6 +14,9 @@ observation-noise level asked for. ``--parallel`` runs all trainings at once, on
 (on a GPU that one run does not fill; the runs then share it, and each run's samples/s says so).
 ``<out-dir>/<sweep>/`` receives ``results.csv``, ``results.json`` and ``table.md``: SR, MPKPE, Vel-Dist and Acc-Dist
 per value, split and noise level, beside each run's iterations and the wall time of its last training command.
+``--eval-only`` scores the checkpoints already in the run directories without training (a sweep whose command was
+cut before its evaluations, or one trained on another machine); each run's iterations are then read from its
+checkpoint, and its wall time is not known.
 """
 
 from __future__ import annotations
@@ -64,6 +67,8 @@ class Args:
     """Run directories go to ``<runs-dir>/<sweep>/<value>``."""
     out_dir: Path = Path("out/ablate")
     """Evaluations and tables go to ``<out-dir>/<sweep>/``."""
+    eval_only: bool = False
+    """Evaluate the checkpoints in the run directories as they are; train nothing."""
 
 
 def dataset_flags(args: Args) -> list[str]:
@@ -86,6 +91,13 @@ def last_json(text: str) -> dict:
         if line.startswith("{"):
             return json.loads(line)
     raise ValueError("the output holds no JSON line")
+
+
+def checkpoint_iteration(path: Path) -> int:
+    """The iteration a checkpoint (full or deployable) was saved at."""
+    import torch
+
+    return int(torch.load(path, map_location="cpu", weights_only=False, mmap=True)["iteration"])
 
 
 def run_logged(commands: list[list[str]], logs: list[Path], *, parallel: bool) -> list[str]:
@@ -123,7 +135,8 @@ def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
     lines = [f"# {title}", "", "| value | iterations | train wall s | split | noise | SR | MPKPE mm | Vel-Dist | "
              "Acc-Dist |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['value']} | {r['iterations']} | {r['train_wall_s']:.0f} | {r['split']} | {r['noise_level']} "
+        wall = "–" if r["train_wall_s"] is None else f"{r['train_wall_s']:.0f}"
+        lines.append(f"| {r['value']} | {r['iterations']} | {wall} | {r['split']} | {r['noise_level']} "
                      f"| {100 * r['success_rate']:.1f} % | {r['mpkpe_mm']:.1f} | {r['vel_dist']:.3f} | "
                      f"{r['acc_dist']:.2f} |")
     paths[2].write_text("\n".join(lines) + "\n")
@@ -134,10 +147,13 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
     flag, paper_values = SWEEPS[args.sweep]
     values = list(args.values or paper_values)
     run_dirs = [args.runs_dir / args.sweep / value for value in values]
-    trained = run_logged([training_command(args, flag, value, run_dir, student_flags)
-                          for value, run_dir in zip(values, run_dirs)],
-                         [run_dir / "train.log" for run_dir in run_dirs], parallel=args.parallel)
-    ends = [last_json(output) for output in trained]
+    if args.eval_only:
+        ends = [{"iteration": checkpoint_iteration(run_dir / "checkpoint.pt"), "wall_s": None} for run_dir in run_dirs]
+    else:
+        trained = run_logged([training_command(args, flag, value, run_dir, student_flags)
+                              for value, run_dir in zip(values, run_dirs)],
+                             [run_dir / "train.log" for run_dir in run_dirs], parallel=args.parallel)
+        ends = [last_json(output) for output in trained]
     out = args.out_dir / args.sweep
     jobs = [(value, run_dir, end, split, level) for value, run_dir, end in zip(values, run_dirs, ends)
             for split in args.splits for level in args.noise_levels]

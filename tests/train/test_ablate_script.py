@@ -57,6 +57,14 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
     assert [(r["value"], r["iterations"], r["noise_level"]) for r in rows] == [("cvae", 2, 2), ("mlp", 2, 2)]
     assert "resumed" in (tmp_path / "runs" / "arch" / "mlp" / "train.log").read_text()
 
+    # --eval-only scores the checkpoints as they stand: nothing trains, the iterations come from the checkpoints.
+    log = (tmp_path / "runs" / "arch" / "cvae" / "train.log").read_text()
+    rows = ablate.main(ablate.Args(**{**vars(args), "noise_levels": (1,), "eval_only": True}), ["--iterations", "9"])
+    assert [(r["value"], r["iterations"], r["noise_level"], r["train_wall_s"]) for r in rows] == [
+        ("cvae", 2, 1, None), ("mlp", 2, 1, None)]
+    assert (tmp_path / "runs" / "arch" / "cvae" / "train.log").read_text() == log
+    assert "| cvae | 2 | – | train | 1 |" in (tmp_path / "out" / "arch" / "table.md").read_text()
+
 
 def test_a_failing_run_is_reported_with_its_log(ablate, tmp_path):
     args = ablate.Args(sweep="latent", values=("8",), device="cpu", seed_count=1, families=("idle_sway",),
