@@ -203,3 +203,12 @@ def test_default_dataset_without_real_clips(monkeypatch, synthetic_clips, tmp_pa
     assert any("offline" in n for n in dataset.manifest.notes)
     assert any(n.startswith("filtered out proc/box_lift/000") for n in dataset.manifest.notes)
     assert len(dataset.split_clips(Split.TEST)) == 6
+
+
+def test_no_procedural_family_leaves_the_real_clips_alone(amp_clips, amp_cache, kinematics):
+    from unitracker.motion.dataset import DatasetConfig, default_dataset
+
+    dataset = default_dataset(DatasetConfig(families=(), real=True), real_cache=amp_cache, kinematics=kinematics)
+    names = [c.name for c in dataset.clips]
+    assert names and all(name.startswith("amp/") for name in names)
+    assert len(dataset.split_clips(Split.TEST)) > 0
