@@ -10,13 +10,13 @@
 default pose under PD. ``env``: the full captured tracking step (all kernels, zero actions, resets included) *and*
 physics-only on a simulator of the same settings, measured in the same run, with a per-stage breakdown (each stage
 run eagerly between device syncs) and, on CUDA, the time of every kernel, and all stages but the physics replayed as
-one graph on the env's own state (the full step's time minus theirs is the physics in the state the env visits;
-their share is the env's own cost). Zero actions make every robot fall, so every env resets every few steps: the
-worst case of the reset stages. With ``--policy`` the same env is also stepped with a trained policy's actions
-(computed outside the timed step, which is timed between syncs), the training regime of tracking robots and rare
-resets; its ratio is to the same physics-only run, and physics-only with robots standing under stiff PD (``physics``
-mode's setting, two feet in contact as in tracking) is printed beside it. ``reference``: the reference-window kernel
-and time advance (k future frames) over the default dataset.
+one graph on the env's own state (with no physics, few envs reset: the env's own cost when resets are rare; what is
+left of the full step is ``physics_share_of_env_step``). Zero actions make every robot fall, so every env resets
+every few steps: the worst case of the reset stages. With ``--policy`` the same env is also stepped with a trained
+policy's actions (computed outside the timed step, which is timed between syncs), the training regime of tracking
+robots and rare resets; its ratio is to the same physics-only run, and physics-only with robots standing under stiff
+PD (``physics`` mode's setting, two feet in contact as in tracking) is printed beside it. ``reference``: the
+reference-window kernel and time advance (k future frames) over the default dataset.
 Env-steps count robots: 4096 envs stepped once make 4096 env-steps. The last line printed is one JSON object. A
 benchmark prints measurements; it never passes or fails.
 """
@@ -117,8 +117,11 @@ def _train_library(args: Args, device):
 def _time_env_kernels(env, steps: int, device) -> float:
     """Seconds per control step of every stage but the physics, recorded as one graph on CUDA (eager on the CPU).
 
-    Replayed on the env's own state, so the full step's time minus this one is its physics in the state the env
-    actually visits (fallen robots and their contacts included), which physics-only of a standing robot is not.
+    Replayed on the env's own state. No physics moves the robots, so after the first replay few envs reset: this is
+    the env's own cost when resets are rare (the masked kernels still run over every env), as in tracking. The full
+    step's time minus it bounds the physics in the states the env visits from above (fallen robots and their
+    contacts included), which physics-only of a standing robot is not; the eager ``resets`` stage shows what frequent
+    resets add.
     """
     kernels = [stage for name, stage in env.stages() if name != "physics"]
 
