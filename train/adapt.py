@@ -10,11 +10,11 @@
 The paper's stage-3 setup (:mod:`unitracker.learn.residual`): the student of ``--student`` is frozen, a residual
 decoder on the whole deployable observation (proprio history and explicit future reference) adds ``ã`` to its
 action, and only the decoder, a critic on the privileged critic observation and the exploration log-std train, by
-PPO with the stage-1 reward table (penalties at full scale, as at the end of the stage-1 curriculum; from scratch the
-stage-1 penalty curriculum runs again, see ``--penalty-curriculum``). The env is the
-student's (dynamics randomisation; deployable observation noise ``--noise-level``, 0 by default) with the motion
-library built from the chosen clips only, so the adaptive start sampler draws from them alone. ``--from-scratch``
-trains the same network with no student (``a_final = ã``), same observations and reward: the paper's comparison.
+PPO with the stage-1 reward table (penalties at full scale, as at the end of the stage-1 curriculum; from scratch
+the stage-1 penalty curriculum runs again, see ``--penalty-curriculum``). The env is the student's (dynamics
+randomisation; deployable observation noise ``--noise-level``, 0 by default) with the motion library built from the
+chosen clips only, so the adaptive start sampler draws from them alone. ``--from-scratch`` trains the same network
+with no student (``a_final = ã``), same observations and reward: the paper's comparison.
 
 The periodic evaluation sweeps the adapted policy (deterministic ``a_final``) over the chosen clips; the student
 alone is scored once on the same sweep as ``eval_student/*``. Checkpoints are atomic and hold the policy (decoder,
@@ -195,7 +195,8 @@ def main(args: Args) -> None:
                        distributed=context)
     layout = adapt_layout(obs_layout, from_scratch=args.from_scratch)
     use_curriculum = args.from_scratch if args.penalty_curriculum is None else args.penalty_curriculum
-    start_iteration, wall_s, penalty_scale = 0, 0.0, args.curriculum.start if use_curriculum else 1.0
+    penalty_scale = args.curriculum.start if use_curriculum else 1.0
+    start_iteration, wall_s = 0, 0.0
     if args.resume is not None:
         resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
         checkpoint = load_checkpoint(resume, layout=layout)

@@ -8,12 +8,12 @@
     torchrun --nproc-per-node 2 train/student.py --device cuda                                  # data parallel
 
 The paper's stage-2 setup: the teacher's env plus dynamics randomisation (PD gains, torque limits and noise, pushes,
-action delay) and the chosen observation noise level; the student acts, the frozen teacher (``PPO.act_inference``
-on the oracle observation, through the teacher's normaliser) labels every visited state. The periodic evaluation
-sweeps the deployed student (prior mean, deployable observation only) over train clips spread across the families,
-at the training noise level; the teacher's own score on the same sweep is logged once as ``eval_teacher/*``. Checkpoints are atomic
-and hold the student, optimiser, normalisers, generator, env state (sampler included), RNG, iteration, config and
-the teacher's digest (a resume with another teacher is refused). ``--time-budget-s`` stops a run cleanly.
+action delay) and the chosen observation noise level; the student acts, the frozen teacher (``PPO.act_inference`` on
+the oracle observation, through the teacher's normaliser) labels every visited state. The periodic evaluation sweeps
+the deployed student (prior mean, deployable observation only) over train clips spread across the families, at the
+training noise level; the teacher's own score on the same sweep is logged once as ``eval_teacher/*``. Checkpoints
+are atomic and hold the student, optimiser, normalisers, generator, env state (sampler included), RNG, iteration,
+config and the teacher's digest (a resume with another teacher is refused). ``--time-budget-s`` stops a run cleanly.
 """
 
 from __future__ import annotations
