@@ -9,5 +9,5 @@ python train/adapt.py --device cuda --env-count 4096 --student checkpoints/stude
   --from-csv docs/results/real/student_test_clips.csv --worst 10 --run-dir $RUN --eval-every 25 --save-every 50 \
   --iterations 5000 --time-budget-s $ADAPT_BUDGET $FROM 2>&1 | quiet | tail -60 > $OUT/batch_real.log
 python train/ship.py $RUN/checkpoint.pt /tmp/real_residual.pt >> $OUT/batch_real.log 2>&1
-split -b 15000000 -d -a 2 /tmp/real_residual.pt $OUT/real_residual.pt.
+in_parts /tmp/real_residual.pt real_residual.pt
 tar -czf $OUT/batch_real_tb.tgz $RUN/tensorboard $RUN/config.json

@@ -14,3 +14,6 @@ nvidia-smi --query-gpu=name,memory.used,memory.total,utilization.gpu --format=cs
 
 # A training script's output without its progress bar, for the logs that come back.
 quiet() { tr '\r' '\n' | grep -v -E '(it/s|s/it)\]'; }
+
+# Send FILE back as $OUT/NAME.00, .01, ... (a file comes back at 16 MiB at most); `cat NAME.0*` joins them.
+in_parts() { split -b 15000000 -d -a 2 "$1" "$OUT/$2."; }
