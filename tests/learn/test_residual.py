@@ -133,6 +133,31 @@ def test_a_student_record_rebuilds_the_same_student(kind):
         student_from_record(tampered, LAYOUT, "cpu")
 
 
+def test_a_record_stores_float16_only_where_it_loses_nothing():
+    student = make_student("cvae")
+    with torch.no_grad():  # weights as a student shipped in float16 holds them
+        for parameter in student.network.parameters():
+            parameter.copy_(parameter.half().float())
+    record = student_record(student, source="memory")
+    dtypes = {name: tensor.dtype for name, tensor in record["state"].items()}
+    weights = [name for name, _ in student.network.named_parameters() if not name.startswith("encoder.")]
+    assert not any(name.startswith("network.encoder.") for name in dtypes)  # deployment does not use it
+    assert all(dtypes[f"network.{name}"] == torch.float16 for name in weights)
+    assert dtypes["normalizer.mean_running"] == torch.float64  # the normaliser's statistics keep their precision
+    rebuilt = student_from_record(record, LAYOUT, "cpu")
+    obs = raw_obs(8, LAYOUT.student_size, 1)
+    assert torch.equal(rebuilt(obs), student(obs))
+    with torch.no_grad():  # what the student acts with is unchanged, so its digest is the same
+        student.network.encoder.mean.weight.add_(1.0)
+    assert student_digest(student) == record["digest"]
+    # Randomly initialised float32 weights stay float32.
+    assert record_dtypes_of(make_student("cvae"))["network.decoder.0.weight"] == torch.float32
+
+
+def record_dtypes_of(student: DeployableStudent) -> dict:
+    return {name: tensor.dtype for name, tensor in student_record(student, source="memory")["state"].items()}
+
+
 # Adaptation on the tracking env ------------------------------------------------------------------------------------
 
 BIASED_JOINTS = ("left_hip_pitch_joint", "right_hip_pitch_joint")

@@ -201,10 +201,16 @@ def residual_update(ppo: PPO) -> dict[str, float]:
 # The frozen student in checkpoints ---------------------------------------------------------------------------------
 
 
+def _acting_state(student: DeployableStudent) -> dict[str, torch.Tensor]:
+    """The student's ``state_dict()`` less the parameters deployment does not use (a CVAE's encoder)."""
+    unused = tuple(f"network.{prefix}" for prefix in student.network.training_only)
+    return {name: tensor for name, tensor in student.state_dict().items() if not (unused and name.startswith(unused))}
+
+
 def student_digest(student: DeployableStudent) -> str:
-    """SHA-256 hex digest of the student's weights and normaliser statistics."""
+    """SHA-256 hex digest of the weights the student acts with and its normaliser statistics."""
     digest = hashlib.sha256()
-    for name, tensor in sorted(student.state_dict().items()):
+    for name, tensor in sorted(_acting_state(student).items()):
         digest.update(name.encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
     return digest.hexdigest()
@@ -215,8 +221,10 @@ def student_record(student: DeployableStudent, *, source: str) -> dict[str, Any]
 
     Returns:
         ``{"arch", "network_config", "obs_clip", "state", "digest", "source"}``: architecture, network config as
-        plain data, normaliser clip (``None``: no normaliser), ``state_dict()`` on the CPU, :func:`student_digest`,
-        and where it was loaded from (information only).
+        plain data, normaliser clip (``None``: no normaliser), the ``state_dict()`` entries it acts with (a CVAE's
+        encoder is left out) on the CPU, :func:`student_digest`, and where it was loaded from (information only).
+        A float32 tensor whose every value float16 holds exactly (a student shipped with float16 weights) is
+        stored as float16: ``load_state_dict`` restores the same float32 values, so the digest still matches.
     """
     if isinstance(student.network, CVAE):
         arch = StudentArch.CVAE
@@ -227,14 +235,25 @@ def student_record(student: DeployableStudent, *, source: str) -> dict[str, Any]
     normalizer = student.normalizer
     return {"arch": arch.value, "network_config": plain(student.network.config),
             "obs_clip": normalizer.clip if isinstance(normalizer, ObsNormalizer) else None,
-            "state": {name: tensor.detach().cpu().clone() for name, tensor in student.state_dict().items()},
+            "state": {name: _compact(tensor) for name, tensor in _acting_state(student).items()},
             "digest": student_digest(student), "source": source}
+
+
+def _compact(tensor: torch.Tensor) -> torch.Tensor:
+    """A CPU copy of ``tensor``, as float16 when that loses nothing."""
+    tensor = tensor.detach().cpu()
+    if tensor.dtype == torch.float32:
+        half = tensor.half()
+        if torch.equal(half.float(), tensor):
+            return half
+    return tensor.clone()
 
 
 def student_from_record(record: Mapping[str, Any], obs_layout, device: torch.device | str) -> DeployableStudent:
     """The frozen student of a :func:`student_record` (eval mode, ``requires_grad`` off).
 
     Raises:
+        KeyError: if the record lacks a tensor the student acts with, or holds one it does not have.
         ValueError: if the rebuilt student's digest differs from the recorded one.
     """
     arch = StudentArch(record["arch"])
@@ -248,7 +267,10 @@ def student_from_record(record: Mapping[str, Any], obs_layout, device: torch.dev
     normalizer = None if record["obs_clip"] is None else ObsNormalizer(obs_layout.student_size,
                                                                        clip=record["obs_clip"], device=device)
     student = DeployableStudent(network, normalizer)
-    student.load_state_dict(record["state"])
+    missing, unexpected = student.load_state_dict(record["state"], strict=False)
+    absent = set(missing) & set(_acting_state(student))
+    if absent or unexpected:
+        raise KeyError(f"student record: missing {sorted(absent)}, unexpected {list(unexpected)}")
     if student_digest(student) != record["digest"]:
         raise ValueError("the rebuilt student's weights differ from the recorded digest")
     return student.eval().requires_grad_(False)
