@@ -172,7 +172,7 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     zeros = torch.zeros_like(env.action)
     for _ in range(args.warmup_steps):
         env.step(zeros)
-    elapsed = _timed(lambda: env.step(), args.steps, device)
+    elapsed = _timed(env.step, args.steps, device)
     used = _used_mb(device)
     stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device)
     kernels_s = _time_env_kernels(env, args.steps, device)
@@ -245,7 +245,8 @@ def main(args: Args) -> None:
     device = wp.get_device(args.device)
     if args.mode == "physics":
         results = [measure_physics(args, n, args.gain_scale) for n in args.num_envs]
-        print(f"physics throughput on {device} ({dataclasses.replace(args.sim, gain_scale=args.gain_scale).solver_settings()})")
+        settings = dataclasses.replace(args.sim, gain_scale=args.gain_scale).solver_settings()
+        print(f"physics throughput on {device} ({settings})")
         print(f"{'envs':>7} {'physics steps/s':>16} {'control steps/s':>16} {'ms/control step':>16} {'GPU MB':>8}")
         for r in results:
             print(f"{r['num_envs']:>7} {r['physics_steps_per_s']:>16,.0f} {r['control_steps_per_s']:>16,.0f} "

@@ -1,7 +1,8 @@
 """Strip a training checkpoint to what its policy needs to act (networks, normalisers, config, layout).
 
     python train/ship.py runs/teacher/checkpoint.pt checkpoints/teacher.pt
-    python train/ship.py runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt checkpoints/student.pt --deployable --half
+    python train/ship.py runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt checkpoints/student.pt \
+        --deployable --half
 
 The result loads wherever the full checkpoint does (``train/evaluate.py``, ``train/student.py --teacher``,
 ``train/export.py``) but cannot resume training: optimiser, episode buffers, generators and env state are dropped.

@@ -30,8 +30,7 @@ import torch
 import tyro
 import warp as wp
 
-from unitracker import robot
-from unitracker.env import TrackingEnv, student_env_config, teacher_env_config
+from unitracker.env import TrackingEnv, student_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig

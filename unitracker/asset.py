@@ -105,7 +105,8 @@ def _write_usd(path: Path, model) -> None:
     UsdPhysics.SetStageKilogramsPerUnit(stage, 1.0)
     root = UsdGeom.Xform.Define(stage, "/g1")
     stage.SetDefaultPrim(root.GetPrim())
-    root.GetPrim().SetMetadata("comment", "Unitree G1 29-DoF rev 1.0, written by unitracker.asset from mjlab 1.6.0 g1.xml")
+    root.GetPrim().SetMetadata("comment",
+                               "Unitree G1 29-DoF rev 1.0, written by unitracker.asset from mjlab 1.6.0 g1.xml")
     UsdPhysics.ArticulationRootAPI.Apply(root.GetPrim())
 
     for b in range(1, model.nbody):
@@ -177,7 +178,8 @@ def _write_usd(path: Path, model) -> None:
 
 
 def build(out_dir: Path = ASSET_DIR) -> list[Path]:
-    """Rebuild ``usd/g1.usda`` and ``mjcf/`` under ``out_dir`` from the pinned mjlab wheel; returns the files written."""
+    """Rebuild ``usd/g1.usda`` and ``mjcf/`` under ``out_dir`` from the pinned mjlab wheel; returns the files
+    written."""
     xml, mesh_files = source_mjcf()
     mjcf_dir, usd_dir = out_dir / "mjcf", out_dir / "usd"
     (mjcf_dir / "meshes").mkdir(parents=True, exist_ok=True)

@@ -197,7 +197,8 @@ def _linkage(motor: Motor) -> Motor:
     return Motor(f"2x{motor.name}", 2.0 * motor.armature, 2.0 * motor.effort_limit, motor.velocity_limit)
 
 
-_M5020 = Motor("5020", _reflected_inertia((0.139e-4, 0.017e-4, 0.169e-4), (1.0, 1.0 + 46 / 18, 1.0 + 56 / 16)), 25.0, 37.0)
+_M5020 = Motor("5020", _reflected_inertia((0.139e-4, 0.017e-4, 0.169e-4), (1.0, 1.0 + 46 / 18, 1.0 + 56 / 16)),
+               25.0, 37.0)
 _M7520_14 = Motor("7520-14", _reflected_inertia((0.489e-4, 0.098e-4, 0.533e-4), (1.0, 4.5, 1.0 + 48 / 22)), 88.0, 32.0)
 _M7520_22 = Motor("7520-22", _reflected_inertia((0.489e-4, 0.109e-4, 0.738e-4), (1.0, 4.5, 5.0)), 139.0, 20.0)
 _M4010 = Motor("4010", _reflected_inertia((0.068e-4, 0.0, 0.0), (1.0, 5.0, 5.0)), 5.0, 22.0)

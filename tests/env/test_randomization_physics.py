@@ -74,7 +74,8 @@ def test_each_randomisation_changes_the_physics(env_clips, device, nominal, what
 
 
 def test_link_mass_scales_the_ground_reaction(env_clips, device):
-    """Scale every link mass by 1.2 on stiff-gain robots holding their pose: the feet carry 1.2 times the force (±3 %)."""
+    """Scale every link mass by 1.2 on stiff-gain robots holding their pose: the feet carry 1.2 times the force
+    (±3 %)."""
     heavy = rollout(env_clips, device, dataclasses.replace(UNIT_ASSET, asset=True, mass_scale_range=(1.2, 1.2)),
                     gain_scale=10.0, action_std=0.0)
     env = heavy["env"]

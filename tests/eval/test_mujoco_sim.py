@@ -20,14 +20,12 @@ from unitracker.eval.mujoco_obs import (
 from unitracker.eval.mujoco_sim import (
     MujocoSimConfig,
     MujocoTracker,
-    RenderUnavailableError,
     build_mujoco_model,
     check_clip,
     evaluate_clips,
     format_clip_table,
     format_gap_table,
     gap_table,
-    render_clip_video,
 )
 from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx
 
@@ -244,7 +242,7 @@ def test_gap_table_against_a_newton_csv(onnx_policy, clips, tmp_path):
     m = rollout.metrics
     csv_path = tmp_path / "clips.csv"
     csv_path.write_text("clip,family,frame_count,frames_tracked,success,mpkpe_mm,vel_dist,acc_dist\n"
-                        f"turn/0,turn,40,40,1,10.000,0.50000,2.00000\nother,turn,40,3,0,1.0,1.0,1.0\n")
+                        "turn/0,turn,40,40,1,10.000,0.50000,2.00000\nother,turn,40,3,0,1.0,1.0,1.0\n")
     [row] = gap_table([m], csv_path)
     assert row["success_newton"] and row["success_mujoco"] == m.success
     assert row["mpkpe_mm_gap"] == pytest.approx(m.mpkpe_mm - 10.0)

@@ -437,7 +437,8 @@ def _student_rows(
     _put3_row(obs_out, env, o + 10, wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0]))
     q_ref_root_inv = wp.quat_inverse(q_ref_root)
     for b in range(body_count):
-        _put3_row(obs_out, env, o + 13 + 3 * b, wp.quat_rotate(q_ref_root_inv, ref_body_pos_in[env, frame, b] - p_ref_root))
+        rel = ref_body_pos_in[env, frame, b] - p_ref_root
+        _put3_row(obs_out, env, o + 13 + 3 * b, wp.quat_rotate(q_ref_root_inv, rel))
 
 
 def test_student_equals_the_row_per_thread_formulation_bitwise(scene, device):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from state_compare import assert_states_equal
 from target_env import SMALL_PPO, TargetEnv, make_learner
 from unitracker.learn import CheckpointMismatchError, load_checkpoint, save_checkpoint
 
@@ -21,21 +22,6 @@ def _iterate(learner, env, obs, iterations: int):
         obs = learner.collect(env, obs)
         stats.append(learner.update())
     return obs, stats
-
-
-def _assert_states_equal(a, b, where: str = "state") -> None:
-    if isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for key in a:
-            _assert_states_equal(a[key], b[key], f"{where}.{key}")
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b)):
-            _assert_states_equal(x, y, f"{where}[{i}]")
-    else:
-        assert a == b, where
 
 
 def test_resume_continues_bitwise_identically(tmp_path):
@@ -61,8 +47,8 @@ def test_resume_continues_bitwise_identically(tmp_path):
 
     assert stats_b + stats_c == stats_a
     # Models, optimiser moments, normaliser count/mean/var, generator, learning rate, iteration, episode counters.
-    _assert_states_equal(learner_a.state_dict(), learner_c.state_dict())
-    _assert_states_equal(env_a.state_dict(), env_c.state_dict())
+    assert_states_equal(learner_a.state_dict(), learner_c.state_dict())
+    assert_states_equal(env_a.state_dict(), env_c.state_dict())
     assert learner_c.optimizer.state_dict()["state"][0]["exp_avg_sq"].abs().sum() > 0
     assert learner_c.normalizers["teacher"].count.item() == (first + more) * ENV_COUNT * SMALL_PPO.steps_per_env
 

@@ -12,6 +12,7 @@ import socket
 import pytest
 import torch
 import torch.multiprocessing as mp
+from state_compare import assert_states_equal
 from target_env import TargetEnv, make_learner
 
 from unitracker.learn import PPO, ActorCritic, ActorCriticConfig, PPOConfig, destroy_distributed, init_distributed
@@ -64,21 +65,6 @@ def iterate(learner: DAgger, env, obs, iterations: int):
         obs = learner.collect(env, obs)
         history.append(learner.update())
     return obs, history
-
-
-def assert_states_equal(a, b, where: str = "state") -> None:
-    if isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for key in a:
-            assert_states_equal(a[key], b[key], f"{where}.{key}")
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b)):
-            assert_states_equal(x, y, f"{where}[{i}]")
-    else:
-        assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), where
 
 
 def test_resume_continues_bitwise_identically():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from state_compare import assert_states_equal
 from unitracker import robot
 from unitracker.kernels.observations import ObsLayout
 from unitracker.learn import PPO, ActorCritic, ActorCriticConfig, PPOConfig, load_checkpoint, save_checkpoint
@@ -126,22 +126,6 @@ def parse(student_module, *flags: str):
     import tyro
 
     return tyro.cli(student_module.Args, config=(tyro.conf.EnumChoicesFromValues,), args=list(flags))
-
-
-def assert_states_equal(a, b, where: str = "state") -> None:
-    if isinstance(a, torch.Tensor):
-        assert torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for key in a:
-            assert_states_equal(a[key], b[key], f"{where}.{key}")
-    elif isinstance(a, (list, tuple)):
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_states_equal(x, y, f"{where}[{i}]")
-    elif hasattr(a, "shape"):  # NumPy arrays of the env state
-        assert a.shape == b.shape and (a == b).all(), where
-    else:
-        assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), where
 
 
 def test_a_resumed_run_continues_bitwise(tmp_path, teacher_module, student_module):

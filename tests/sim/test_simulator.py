@@ -28,7 +28,8 @@ def _snapshot(sim: Simulator) -> dict[str, np.ndarray]:
 
 
 def test_every_world_stands_for_two_seconds(standing):
-    """Hold the default pose for 2 s in 8 worlds: every pelvis stays at standing height and the feet carry the weight."""
+    """Hold the default pose for 2 s in 8 worlds: every pelvis stays at standing height, the feet carry the
+    weight."""
     views = standing.torch_views()
     for _ in range(100):
         standing.step()

@@ -5,7 +5,6 @@ train/adapt_compare.py plots it against a from-scratch run."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -15,6 +14,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 
+from state_compare import assert_states_equal
 from unitracker import robot
 from unitracker.kernels.observations import ObsLayout
 from unitracker.learn import DAgger, save_checkpoint
@@ -59,22 +59,6 @@ def run_script(*flags: str) -> subprocess.CompletedProcess:
                             text=True, check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
     assert result.returncode == 0, result.stderr[-4000:]
     return result
-
-
-def assert_states_equal(a, b, where: str = "state") -> None:
-    if isinstance(a, torch.Tensor):
-        assert torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for key in a:
-            assert_states_equal(a[key], b[key], f"{where}.{key}")
-    elif isinstance(a, (list, tuple)):
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_states_equal(x, y, f"{where}[{i}]")
-    elif hasattr(a, "shape"):  # NumPy arrays of the env state
-        assert a.shape == b.shape and (a == b).all(), where
-    else:
-        assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), where
 
 
 def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module, student_checkpoint, train_script):

@@ -277,7 +277,8 @@ class RolloutWriter:
         return layer
 
     def _define_prototypes(self, stage, kinds: list[str]) -> None:
-        """Copy each body's parts from the asset into ``/prototypes/robot``; derive ``/prototypes/ghost`` by reference."""
+        """Copy each body's parts from the asset into ``/prototypes/robot``; derive ``/prototypes/ghost`` by
+        reference."""
         from pxr import Gf, Usd, UsdGeom, UsdShade
 
         source = Usd.Stage.Open(str(self._asset_path), Usd.Stage.LoadAll)

@@ -236,7 +236,8 @@ def critic_observations(
     """
     env_count, size = obs.shape
     if size != teacher_obs.shape[1] + 6 + privileged.shape[1] + 1:
-        raise ValueError(f"critic obs has {size} entries, layout needs {teacher_obs.shape[1] + 7 + privileged.shape[1]}")
+        needed = teacher_obs.shape[1] + 7 + privileged.shape[1]
+        raise ValueError(f"critic obs has {size} entries, layout needs {needed}")
     wp.launch(_critic, dim=(env_count, size),
               inputs=[env_mask, teacher_obs, robot.body_quat_w, feet_force, privileged, ref_time_left],
               outputs=[obs], device=obs.device)
