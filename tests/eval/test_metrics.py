@@ -8,7 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from unitracker.eval import ClipMetrics, acc_dist, evaluate_clip, mpkpe_mm, success, summarize, vel_dist
+from unitracker.eval import (
+    ClipMetrics,
+    acc_dist,
+    evaluate_clip,
+    mpkpe_local_mm,
+    mpkpe_mm,
+    root_drift_m,
+    success,
+    summarize,
+    vel_dist,
+)
+from unitracker.eval.sweep import failure_name
+from unitracker.kernels.terminations import DoneReason
 
 FPS = 50.0
 
@@ -27,6 +39,27 @@ def test_mpkpe_is_the_mean_euclidean_error_in_millimetres():
     robot[1, 1] = [0.0, -0.006, 0.008]  # 10 mm; keypoint (1, 0) exact
     assert mpkpe_mm(robot, reference) == pytest.approx((5 + 10 + 0 + 10) / 4)
     assert mpkpe_mm(robot + 1.5, reference + 1.5) == pytest.approx(6.25)  # world frame: a shift of both cancels
+
+
+def test_local_mpkpe_removes_the_drift_of_the_whole_body_and_root_drift_measures_it():
+    reference = np.zeros((2, 3, 3))
+    reference[:, 1] = [0.0, 0.0, 0.5]
+    reference[:, 2] = [0.3, 0.0, 0.5]
+    robot = reference + [0.4, -0.3, 0.02]  # the whole body 0.4 m ahead, 0.3 m aside, 2 cm up
+    robot[1, 2] += [0.0, 0.0, 0.01]  # and one keypoint 10 mm off on the last frame
+    assert mpkpe_local_mm(robot, reference) == pytest.approx(10.0 / 6)
+    assert mpkpe_mm(robot, reference) > 500.0
+    assert root_drift_m(robot, reference) == pytest.approx(0.5)  # horizontal only: the 2 cm up do not count
+    robot[0] += [1.0, 1.0, 0.0]  # an earlier frame does not count
+    assert root_drift_m(robot, reference) == pytest.approx(0.5)
+
+
+def test_failure_names_of_done_reasons():
+    assert failure_name(int(DoneReason.TRACKING)) == "tracking"
+    assert failure_name(int(DoneReason.FALL | DoneReason.TRACKING)) == "fall"
+    assert failure_name(int(DoneReason.NONFINITE | DoneReason.FALL)) == "nonfinite"
+    assert failure_name(int(DoneReason.OVERFLOW | DoneReason.END_OF_CLIP)) == "overflow"
+    assert failure_name(int(DoneReason.END_OF_CLIP | DoneReason.TIME_LIMIT)) == ""  # time-outs are not failures
 
 
 def test_vel_dist_is_the_mean_absolute_joint_velocity_difference():
@@ -57,7 +90,8 @@ def _clip(name: str, frames: int, frame_count: int, *, error_m: float, vel_error
     robot_vel = joint_vel.copy()
     robot_vel[1::2] = vel_error  # alternating error: acceleration error vel_error · FPS on every difference frame
     return evaluate_clip(name, body_pos_w=robot_body, ref_body_pos_w=body, joint_vel=robot_vel,
-                         ref_joint_vel=joint_vel, fps=FPS, frame_count=frame_count, failed=failed)
+                         ref_joint_vel=joint_vel, fps=FPS, frame_count=frame_count,
+                         failure="tracking" if failed else "")
 
 
 def test_per_clip_and_aggregate_metrics():
@@ -69,7 +103,8 @@ def test_per_clip_and_aggregate_metrics():
     assert walk.mpkpe_mm == pytest.approx(20.0)
     assert walk.vel_dist == pytest.approx(0.2 * 5 / 10)  # 5 of 10 frames carry the error
     assert walk.acc_dist == pytest.approx(0.2 * FPS)
-    assert not clips[1].success
+    assert walk.mpkpe_local_mm == pytest.approx(0.0) and walk.root_drift_m == pytest.approx(0.02)
+    assert walk.failure == "" and clips[1].failure == "tracking" and not clips[1].success
 
     overall = summarize(clips)
     assert overall.success_rate == pytest.approx(2 / 3)
@@ -84,7 +119,7 @@ def test_per_clip_and_aggregate_metrics():
     assert succeeded.acc_dist == pytest.approx((9 * 10 + 29 * 30) / 38)
 
     report = json.loads(succeeded.to_json())
-    assert set(report) == {"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips"}
+    assert set(report) == {"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "mpkpe_local_mm", "clips"}
     assert [clip["name"] for clip in report["clips"]] == ["walk", "kick", "bow"]
     assert report["clips"][1]["success"] is False
 

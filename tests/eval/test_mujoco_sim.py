@@ -214,14 +214,14 @@ def test_loop_plays_a_clip_end_to_end(onnx_policy, clips):
     m = rollout.metrics
     assert m.frames_tracked == m.frame_count == 40, "without early termination the whole clip is played"
     assert all(np.isfinite([m.mpkpe_mm, m.vel_dist, m.acc_dist])) and m.mpkpe_mm > 0.0
-    assert m.success == (rollout.failure == "")
+    assert m.success == (m.failure == "")
     assert rollout.step_ms.shape == (39,) and np.all(rollout.step_ms > 0.0)
     table = format_clip_table([rollout])
     assert "turn/0" in table and f"{m.mpkpe_mm:.1f}" in table
 
     tracker = MujocoTracker(onnx_policy)
     stopped = tracker.run_clip(clips[0])
-    if stopped.failure:
+    if stopped.metrics.failure:
         assert not stopped.metrics.success and stopped.metrics.frames_tracked < 40
     tracker.reset(clips[0])
     assert tracker.keypoint_distance() < 1e-6, "reference state initialisation starts on the reference"

@@ -8,6 +8,12 @@ velocities next to the reference's. Definitions, per clip:
   termination. A time-out at the clip's end is a success, a failure termination on the last frame is not;
 * MPKPE [mm]: ``1000 · mean_t mean_k ||p_tk - p^_tk||_2`` over the ``T`` frames and ``K`` keypoints, positions in
   the world frame [m] (no root alignment);
+* local MPKPE [mm]: the same with each frame's root (keypoint 0, the pelvis of
+  :data:`unitracker.robot.KEYPOINT_BODY_NAMES`) subtracted from its keypoints, robot and reference alike: the error
+  of the pose, without the drift of the whole body (PHC's root-relative MPJPE, over the keypoints);
+* root drift [m]: the horizontal (x, y) distance between the robot's and the reference's root on the last tracked
+  frame. A robot that holds the pose but falls behind a walking reference shows a small local MPKPE and a drift
+  near the tracking tolerance;
 * Vel-Dist [rad/s]: ``mean_t mean_j |qd_tj - qd^_tj|`` over the ``T`` frames and ``J`` joints, with the robot's
   measured joint velocities and the reference's joint velocities (the mean absolute difference, not an L2 norm);
 * Acc-Dist [rad/s²]: the same for joint accelerations, both taken by forward differences of the joint velocities,
@@ -34,7 +40,9 @@ __all__ = [
     "TrackingSummary",
     "acc_dist",
     "evaluate_clip",
+    "mpkpe_local_mm",
     "mpkpe_mm",
+    "root_drift_m",
     "success",
     "summarize",
     "vel_dist",
@@ -61,6 +69,31 @@ def mpkpe_mm(body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray) -> float:
     """
     _check_shapes(body_pos_w, ref_body_pos_w, 3, "body_pos_w")
     return float(1000.0 * np.linalg.norm(np.asarray(body_pos_w, np.float64) - ref_body_pos_w, axis=-1).mean())
+
+
+def mpkpe_local_mm(body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray) -> float:
+    """Root-relative mean per-keypoint position error [mm]: :func:`mpkpe_mm` of ``p_tk - p_t0`` and ``p^_tk - p^_t0``.
+
+    Args:
+        body_pos_w: Robot keypoint positions [m], world frame, shape [T, K, 3]; keypoint 0 is the root.
+        ref_body_pos_w: Reference keypoint positions [m], world frame, shape [T, K, 3].
+    """
+    _check_shapes(body_pos_w, ref_body_pos_w, 3, "body_pos_w")
+    body = np.asarray(body_pos_w, np.float64)
+    reference = np.asarray(ref_body_pos_w, np.float64)
+    return mpkpe_mm(body - body[:, :1], reference - reference[:, :1])
+
+
+def root_drift_m(body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray) -> float:
+    """Horizontal distance [m] between the robot's and the reference's root (keypoint 0) on the last frame.
+
+    Args:
+        body_pos_w: Robot keypoint positions [m], world frame, shape [T, K, 3].
+        ref_body_pos_w: Reference keypoint positions [m], world frame, shape [T, K, 3].
+    """
+    _check_shapes(body_pos_w, ref_body_pos_w, 3, "body_pos_w")
+    offset = np.asarray(body_pos_w[-1, 0, :2], np.float64) - ref_body_pos_w[-1, 0, :2]
+    return float(np.linalg.norm(offset))
 
 
 def vel_dist(joint_vel: np.ndarray, ref_joint_vel: np.ndarray) -> float:
@@ -110,10 +143,17 @@ class ClipMetrics:
     """Mean absolute joint-velocity difference [rad/s]."""
     acc_dist: float
     """Mean absolute joint-acceleration difference [rad/s²] (NaN when fewer than 2 frames were tracked)."""
+    mpkpe_local_mm: float
+    """Root-relative MPKPE [mm]: the pose error without the whole body's drift."""
+    root_drift_m: float
+    """Horizontal root distance to the reference on the last tracked frame [m]."""
+    failure: str
+    """The failure termination that ended the rollout (``"fall"``, ``"tracking"``, ``"nonfinite"``,
+    ``"overflow"``), or ``""``: none."""
 
 
 def evaluate_clip(name: str, *, body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray, joint_vel: np.ndarray,
-                  ref_joint_vel: np.ndarray, fps: float, frame_count: int, failed: bool) -> ClipMetrics:
+                  ref_joint_vel: np.ndarray, fps: float, frame_count: int, failure: str) -> ClipMetrics:
     """All metrics of one clip's rollout.
 
     Args:
@@ -124,7 +164,7 @@ def evaluate_clip(name: str, *, body_pos_w: np.ndarray, ref_body_pos_w: np.ndarr
         ref_joint_vel: Reference joint velocities [rad/s], shape [T, J].
         fps: Control and reference frame rate [Hz].
         frame_count: Frames of the clip (``T <= frame_count``).
-        failed: The rollout ended by a failure termination.
+        failure: The failure termination that ended the rollout, ``""`` if none (a time-out or the clip's end).
     """
     frames_tracked = len(body_pos_w)
     if len(joint_vel) != frames_tracked:
@@ -133,9 +173,11 @@ def evaluate_clip(name: str, *, body_pos_w: np.ndarray, ref_body_pos_w: np.ndarr
     if not 1 <= frames_tracked <= frame_count:
         raise ValueError(f"clip {name!r}: {frames_tracked} frames tracked, expected 1 to {frame_count}")
     return ClipMetrics(name=name, frame_count=frame_count, frames_tracked=frames_tracked,
-                       success=success(failed=failed, frames_tracked=frames_tracked, frame_count=frame_count),
+                       success=success(failed=bool(failure), frames_tracked=frames_tracked, frame_count=frame_count),
                        mpkpe_mm=mpkpe_mm(body_pos_w, ref_body_pos_w), vel_dist=vel_dist(joint_vel, ref_joint_vel),
-                       acc_dist=acc_dist(joint_vel, ref_joint_vel, fps))
+                       acc_dist=acc_dist(joint_vel, ref_joint_vel, fps),
+                       mpkpe_local_mm=mpkpe_local_mm(body_pos_w, ref_body_pos_w),
+                       root_drift_m=root_drift_m(body_pos_w, ref_body_pos_w), failure=failure)
 
 
 @dataclass(frozen=True)
@@ -150,16 +192,20 @@ class TrackingSummary:
     """Vel-Dist [rad/s] pooled over the frames of the aggregated clips (NaN if none)."""
     acc_dist: float
     """Acc-Dist [rad/s²] pooled over the difference frames of the aggregated clips (NaN if none)."""
+    mpkpe_local_mm: float
+    """Root-relative MPKPE [mm] pooled over the frames of the aggregated clips (NaN if none)."""
     clips: tuple[ClipMetrics, ...]
     """Per-clip metrics of every clip (the aggregated ones and the others)."""
 
     def to_dict(self) -> dict[str, object]:
-        """``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips"}``, NaN as ``None``, clips as dicts."""
+        """``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "mpkpe_local_mm", "clips"}``, NaN as ``None``,
+        clips as dicts."""
         return {
             "success_rate": _finite_or_none(self.success_rate),
             "mpkpe_mm": _finite_or_none(self.mpkpe_mm),
             "vel_dist": _finite_or_none(self.vel_dist),
             "acc_dist": _finite_or_none(self.acc_dist),
+            "mpkpe_local_mm": _finite_or_none(self.mpkpe_local_mm),
             "clips": [{key: _finite_or_none(value) for key, value in asdict(clip).items()} for clip in self.clips],
         }
 
@@ -192,6 +238,7 @@ def summarize(clips: Sequence[ClipMetrics], *, successful_only: bool = False) ->
         mpkpe_mm=pooled([clip.mpkpe_mm for clip in chosen], frames),
         vel_dist=pooled([clip.vel_dist for clip in chosen], frames),
         acc_dist=pooled([clip.acc_dist for clip in chosen], acc_frames),
+        mpkpe_local_mm=pooled([clip.mpkpe_local_mm for clip in chosen], frames),
         clips=clips,
     )
 

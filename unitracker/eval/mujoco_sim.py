@@ -173,9 +173,8 @@ class ClipRollout:
     """One clip played in MuJoCo."""
 
     metrics: ClipMetrics
-    """The clip's metrics."""
-    failure: str
-    """``""`` (none), ``"fall"``, ``"tracking"`` or ``"nonfinite"``: the first failure seen."""
+    """The clip's metrics; ``metrics.failure``: ``""`` (none), ``"fall"``, ``"tracking"`` or ``"nonfinite"``, the
+    first failure seen."""
     step_ms: np.ndarray
     """Host time [ms] of each control step's observation build plus policy call, shape [control steps]."""
 
@@ -322,8 +321,8 @@ class MujocoTracker:
         stacked = {k: np.stack(v) for k, v in records.items()}
         metrics = evaluate_clip(clip.name, body_pos_w=stacked["body"], ref_body_pos_w=stacked["ref_body"],
                                 joint_vel=stacked["joint_vel"], ref_joint_vel=stacked["ref_joint_vel"],
-                                fps=self.contract.control_rate_hz, frame_count=clip.frame_count, failed=bool(failure))
-        return ClipRollout(metrics=metrics, failure=failure, step_ms=np.asarray(step_ms))
+                                fps=self.contract.control_rate_hz, frame_count=clip.frame_count, failure=failure)
+        return ClipRollout(metrics=metrics, step_ms=np.asarray(step_ms))
 
 
 def evaluate_clips(policy, clips: Sequence[MotionClip], *, contract=None, config: MujocoSimConfig = MujocoSimConfig(),
@@ -345,7 +344,7 @@ def format_clip_table(rollouts: Sequence[ClipRollout]) -> str:
     for r in rollouts:
         m = r.metrics
         lines.append(f"{m.name:<{width}}  {m.frames_tracked:>4}/{m.frame_count:<4}  {'y' if m.success else 'n':>2}  "
-                     f"{r.failure or '-':<9}  {m.mpkpe_mm:>9.1f}  {m.vel_dist:>8.3f}  {m.acc_dist:>8.2f}")
+                     f"{m.failure or '-':<9}  {m.mpkpe_mm:>9.1f}  {m.vel_dist:>8.3f}  {m.acc_dist:>8.2f}")
     return "\n".join(lines)
 
 

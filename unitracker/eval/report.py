@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 from unitracker.eval.metrics import ClipMetrics, summarize
@@ -23,6 +23,9 @@ def summary_line(metrics: list[ClipMetrics]) -> dict:
 def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, str], *, title: str) -> list[Path]:
     """Write ``clips.csv``, ``summary.json`` and ``summary.png`` under ``out_dir``.
 
+    ``summary.json`` holds the metrics over all clips and over the successful ones, the count of each failure
+    termination (``{"tracking": 3, "fall": 1}``) and the metrics per family.
+
     Args:
         metrics: One entry per evaluated clip.
         families: Motion family of each clip name (the CSV column and the plot's groups).
@@ -33,16 +36,18 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
     with open(csv_path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["clip", "family", "frame_count", "frames_tracked", "success", "mpkpe_mm", "vel_dist",
-                         "acc_dist"])
+                         "acc_dist", "failure", "mpkpe_local_mm", "root_drift_m"])
         for m in metrics:
             writer.writerow([m.name, families.get(m.name, ""), m.frame_count, m.frames_tracked, int(m.success),
-                             f"{m.mpkpe_mm:.3f}", f"{m.vel_dist:.5f}", f"{m.acc_dist:.5f}"])
+                             f"{m.mpkpe_mm:.3f}", f"{m.vel_dist:.5f}", f"{m.acc_dist:.5f}", m.failure,
+                             f"{m.mpkpe_local_mm:.3f}", f"{m.root_drift_m:.4f}"])
     by_family = defaultdict(list)
     for m in metrics:
         by_family[families.get(m.name, "other")].append(m)
     summary = {
         "all": summary_line(metrics),
         "successful": {k: v for k, v in summarize(metrics, successful_only=True).to_dict().items() if k != "clips"},
+        "failures": dict(sorted(Counter(m.failure for m in metrics if m.failure).items())),
         "families": {family: summary_line(ms) for family, ms in sorted(by_family.items())},
     }
     json_path = out_dir / "summary.json"

@@ -55,6 +55,16 @@ def reference_replay_policy(env) -> Policy:
     return policy
 
 
+_FAILURES = ((DoneReason.NONFINITE, "nonfinite"), (DoneReason.OVERFLOW, "overflow"), (DoneReason.FALL, "fall"),
+             (DoneReason.TRACKING, "tracking"))
+
+
+def failure_name(reason: int) -> str:
+    """The failure of a done-reason bitmask, the most severe first (``"nonfinite"``, ``"overflow"``, ``"fall"``,
+    ``"tracking"``), or ``""`` for a time-out."""
+    return next((name for bit, name in _FAILURES if reason & bit), "")
+
+
 def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | None = None) -> list[ClipMetrics]:
     """Play every clip of ``clip_indices`` (library indices) once from its start and measure it.
 
@@ -83,7 +93,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         envs = np.arange(len(batch))
         env.reset_envs(envs, clip_ids=batch)
         records = {k: [] for k in ("body", "ref_body", "joint_vel", "ref_joint_vel")}
-        failed = np.zeros(len(batch), dtype=bool)
+        failure = [""] * len(batch)
         ended_at = np.full(len(batch), -1)
         horizon = int(max(frame_counts[c] for c in batch))
 
@@ -104,8 +114,8 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                     on_step(env, batch)
                 reasons = env.done_reason.cpu().numpy()[envs]
                 newly = (ended_at < 0) & (reasons != 0)
-                failed |= newly & ((reasons & int(DoneReason.FALL | DoneReason.TRACKING | DoneReason.NONFINITE |
-                                                  DoneReason.OVERFLOW)) != 0)
+                for i in np.flatnonzero(newly):
+                    failure[i] = failure_name(int(reasons[i]))
                 ended_at[newly] = step
                 if np.all(ended_at >= 0):
                     break
@@ -117,5 +127,5 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                 library.clip_names[clip], body_pos_w=stacked["body"][i, :frames],
                 ref_body_pos_w=stacked["ref_body"][i, :frames], joint_vel=stacked["joint_vel"][i, :frames],
                 ref_joint_vel=stacked["ref_joint_vel"][i, :frames], fps=float(fps[clip]),
-                frame_count=int(frame_counts[clip]), failed=bool(failed[i]))
+                frame_count=int(frame_counts[clip]), failure=failure[i])
     return [results[c] for c in clip_indices]

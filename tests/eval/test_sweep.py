@@ -1,0 +1,28 @@
+"""The evaluation sweep: per-clip failures as the env's done reasons name them."""
+
+from __future__ import annotations
+
+from unitracker import robot
+from unitracker.env import TrackingEnv, teacher_env_config
+from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+from unitracker.motion.library import MotionLibrary
+
+
+def test_a_folding_robot_fails_and_the_sweep_names_the_failure(env_clips, device):
+    """Env 0 replays its clip with PD; env 1 does the same with both hip pitches bent far forward and falls."""
+    library = MotionLibrary.from_clips(env_clips[:2], device=device)
+    env = TrackingEnv(evaluation_config(teacher_env_config(2, gain_scale=10.0), 2, max_frames=200), library,
+                      device=device)
+    replay = reference_replay_policy(env)
+    hips = [robot.ACTUATED_JOINT_NAMES.index(f"{side}_hip_pitch_joint") for side in ("left", "right")]
+
+    def folding(obs):
+        actions = replay(obs).clone()
+        actions[1, hips] -= 4.0
+        return actions
+
+    steady, folded = sweep(env, [0, 1], folding)
+    assert not folded.success and folded.failure in ("fall", "tracking")
+    assert folded.frames_tracked < folded.frame_count
+    assert steady.success == (steady.failure == "")
+    assert steady.frames_tracked > folded.frames_tracked
