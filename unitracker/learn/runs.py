@@ -119,7 +119,10 @@ def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0
     family, so a prefix would score only the first few families (for the default dataset the three easiest).
 
     Returns:
-        ``run(prefix, policy) -> {f"{prefix}/success_rate", .../mpkpe_mm, .../vel_dist, .../acc_dist}``.
+        ``run(prefix, policy) -> {f"{prefix}/success_rate", .../mpkpe_mm, .../vel_dist, .../acc_dist,
+        .../mpkpe_local_mm, .../frames_tracked, .../root_drift_m}``: the summary metrics, the fraction of all the
+        clips' frames tracked before an episode ended, and the mean root drift on the clips' last tracked frames
+        (the two show progress on clips that do not succeed yet).
     """
     from unitracker.env import TrackingEnv
     from unitracker.eval.metrics import summarize
@@ -131,9 +134,13 @@ def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0
                       library, device=str(train_env.device))
 
     def run(prefix: str, policy) -> dict[str, float]:
-        summary = summarize(sweep(env, clips, policy))
+        metrics = sweep(env, clips, policy)
+        summary = summarize(metrics)
+        tracked = sum(m.frames_tracked for m in metrics) / sum(m.frame_count for m in metrics)
         return {f"{prefix}/success_rate": summary.success_rate, f"{prefix}/mpkpe_mm": summary.mpkpe_mm,
-                f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist}
+                f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist,
+                f"{prefix}/mpkpe_local_mm": summary.mpkpe_local_mm, f"{prefix}/frames_tracked": tracked,
+                f"{prefix}/root_drift_m": sum(m.root_drift_m for m in metrics) / len(metrics)}
 
     return run
 
