@@ -3,8 +3,10 @@
     python train/evaluate.py --checkpoint runs/teacher/checkpoint.pt --split test --device cuda
     python train/evaluate.py --policy replay --split test            # the PD-replay baseline
 
-Writes ``clips.csv`` (per clip), ``summary.json`` (overall, over successful clips, per family) and ``summary.png``
-under ``--out-dir``; the last line printed is ``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips"}``.
+Writes ``clips.csv`` (per clip: the metrics, the failure that ended the clip, root-relative MPKPE, root drift),
+``summary.json`` (overall, over successful clips, failure counts, per family) and ``summary.png`` under
+``--out-dir``; the last line printed is ``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "mpkpe_local_mm",
+"clips"}``.
 Metric definitions: :mod:`unitracker.eval.metrics`.
 """
 
