@@ -19,8 +19,7 @@ from unitracker.eval import (
     summarize,
     vel_dist,
 )
-from unitracker.eval.sweep import failure_name
-from unitracker.kernels.terminations import DoneReason
+from unitracker.kernels.terminations import DoneReason, failure_name
 
 FPS = 50.0
 

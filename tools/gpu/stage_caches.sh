@@ -5,7 +5,7 @@
 # from it there). `python train/dataset.py list` fills the cache first.
 set -e
 top=$(git rev-parse --show-toplevel)
-cache=${UNITRACKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/unitracker}
+cache=$(cd "$top" && python -c "from unitracker.fetch import cache_dir; print(cache_dir())")
 [ -d "$cache/clips/procedural" ] || (cd "$top" && python train/dataset.py list > /dev/null)
 rm -f "$top"/.gpu/ucache.tgz.*
 tar -czf - -C "$cache" clips/procedural | split -b 6500000 -d -a 2 - "$top/.gpu/ucache.tgz."

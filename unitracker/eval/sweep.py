@@ -15,7 +15,7 @@ import numpy as np
 from unitracker import robot
 from unitracker.env.config import EnvConfig, RandomizationConfig
 from unitracker.eval.metrics import ClipMetrics, evaluate_clip
-from unitracker.kernels.terminations import DoneReason
+from unitracker.kernels.terminations import failure_name
 
 __all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
 
@@ -53,16 +53,6 @@ def reference_replay_policy(env) -> Policy:
         return (ref_joint_pos[:, 1, actuated] - default) / scale
 
     return policy
-
-
-_FAILURES = ((DoneReason.NONFINITE, "nonfinite"), (DoneReason.OVERFLOW, "overflow"), (DoneReason.FALL, "fall"),
-             (DoneReason.TRACKING, "tracking"))
-
-
-def failure_name(reason: int) -> str:
-    """The failure of a done-reason bitmask, the most severe first (``"nonfinite"``, ``"overflow"``, ``"fall"``,
-    ``"tracking"``), or ``""`` for a time-out."""
-    return next((name for bit, name in _FAILURES if reason & bit), "")
 
 
 def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | None = None) -> list[ClipMetrics]:

@@ -13,7 +13,7 @@ import warp as wp
 
 from unitracker.kernels.math import gravity_projected
 
-__all__ = ["FAILURE_BITS", "INVALID_BITS", "DoneReason", "update_terminations"]
+__all__ = ["FAILURE_BITS", "INVALID_BITS", "DoneReason", "failure_name", "update_terminations"]
 
 
 class DoneReason(enum.IntFlag):
@@ -32,6 +32,15 @@ class DoneReason(enum.IntFlag):
     """The joint state is not finite (the solver diverged): invalid transition."""
     OVERFLOW = 32
     """The solver's contact or constraint capacity overflowed during the step: invalid transition."""
+
+
+_BY_SEVERITY = (DoneReason.NONFINITE, DoneReason.OVERFLOW, DoneReason.FALL, DoneReason.TRACKING)
+
+
+def failure_name(reason: int) -> str:
+    """The failure of a done-reason bitmask as a lower-case name, the most severe first (``"nonfinite"``,
+    ``"overflow"``, ``"fall"``, ``"tracking"``), or ``""`` for a time-out."""
+    return next((bit.name.lower() for bit in _BY_SEVERITY if reason & bit), "")
 
 
 _FALL = wp.constant(int(DoneReason.FALL))
