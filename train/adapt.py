@@ -42,7 +42,7 @@ import warp as wp
 from unitracker.env import TrackingEnv, student_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.curriculum import Curriculum
-from unitracker.learn.distributed import RankZeroLogger, init_distributed
+from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.ppo import PPOConfig
 from unitracker.learn.residual import (
     ResidualConfig,
@@ -59,6 +59,7 @@ from unitracker.learn.runs import (
     load_student,
     plain,
     progress,
+    start_process,
     sweep_evaluator,
     synchronize,
 )
@@ -80,6 +81,8 @@ class Args:
     """With ``--from-csv``: how many clips, the failed ones first (earliest failure first), then by MPKPE."""
     device: str = "cuda"
     """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
+    tf32: bool = True
+    """Let the networks' float32 matmuls use TF32 tensor cores on CUDA (no effect on CPUs or on the env)."""
     env_count: int = 4096
     """Envs per process."""
     iterations: int = 500
@@ -158,9 +161,7 @@ def default_run_dir(args: Args, clip_names: list[str]) -> Path:
 
 
 def main(args: Args) -> None:
-    # Adam's second moments and the small output layer underflow to denormals, which run ~50x slower on CPUs.
-    torch.set_flush_denormal(True)
-    context = init_distributed(device=args.device)
+    context = start_process(args.device, tf32=args.tf32)
     device = context.device
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     if args.ppo.normalize_obs or (args.ppo.actor_obs_key, args.ppo.critic_obs_key) != ("student", "critic"):

@@ -34,7 +34,7 @@ from unitracker.env import TrackingEnv, student_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
-from unitracker.learn.distributed import RankZeroLogger, init_distributed
+from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.runs import (
     RolloutTally,
     budget_exhausted,
@@ -42,6 +42,7 @@ from unitracker.learn.runs import (
     load_teacher,
     plain,
     progress,
+    start_process,
     student_layout,
     sweep_evaluator,
     synchronize,
@@ -59,6 +60,8 @@ class Args:
     """Checkpoint of the stage-1 teacher (train/teacher.py)."""
     device: str = "cuda"
     """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
+    tf32: bool = True
+    """Let the networks' float32 matmuls use TF32 tensor cores on CUDA (no effect on CPUs or on the env)."""
     env_count: int = 4096
     """Envs per process."""
     iterations: int = 2000
@@ -108,9 +111,7 @@ def default_run_dir(args: Args) -> Path:
 
 
 def main(args: Args) -> None:
-    # Adam's second moments and the small output layer underflow to denormals, which run ~50x slower on CPUs.
-    torch.set_flush_denormal(True)
-    context = init_distributed(device=args.device)
+    context = start_process(args.device, tf32=args.tf32)
     device = context.device
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     run_dir = args.run_dir if args.run_dir is not None else default_run_dir(args)

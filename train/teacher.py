@@ -27,7 +27,7 @@ import warp as wp
 from unitracker.env import TrackingEnv, teacher_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.curriculum import Curriculum
-from unitracker.learn.distributed import RankZeroLogger, init_distributed
+from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
 from unitracker.learn.ppo import PPO, PPOConfig
 from unitracker.learn.runs import (
@@ -36,6 +36,7 @@ from unitracker.learn.runs import (
     perf_scalars,
     plain,
     progress,
+    start_process,
     sweep_evaluator,
     synchronize,
     teacher_layout,
@@ -48,6 +49,8 @@ from unitracker.motion.library import MotionLibrary
 class Args:
     device: str = "cuda"
     """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
+    tf32: bool = True
+    """Let the networks' float32 matmuls use TF32 tensor cores on CUDA (no effect on CPUs or on the env)."""
     env_count: int = 4096
     """Envs per process."""
     iterations: int = 3000
@@ -79,9 +82,7 @@ class Args:
 
 
 def main(args: Args) -> None:
-    # Adam's second moments and the small output layer underflow to denormals, which run ~50x slower on CPUs.
-    torch.set_flush_denormal(True)
-    context = init_distributed(device=args.device)
+    context = start_process(args.device, tf32=args.tf32)
     device = context.device
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     log = RankZeroLogger(context, args.run_dir / "tensorboard")

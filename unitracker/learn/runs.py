@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from unitracker import robot
+from unitracker.learn.distributed import DistributedContext, init_distributed
 
 __all__ = [
     "RolloutTally",
@@ -19,6 +20,7 @@ __all__ = [
     "load_teacher",
     "plain",
     "progress",
+    "start_process",
     "student_layout",
     "sweep_evaluator",
     "synchronize",
@@ -198,6 +200,20 @@ def progress(iterable, *, enabled: bool, desc: str):
     except ImportError:
         return iterable
     return tqdm(iterable, desc=desc, unit="it")
+
+
+def start_process(device: str, *, tf32: bool) -> DistributedContext:
+    """Set a training process's torch numerics, then join the data-parallel group (or run alone).
+
+    Denormals are flushed to zero: Adam's second moments and the small output layers underflow to denormals, which
+    run ~50x slower on CPUs. With ``tf32`` the networks' float32 matmuls may run on CUDA tensor cores with TF32
+    inputs (10-bit mantissa, float32 accumulation): at fp32 rate the PPO update of the teacher, about 10 MFLOP per
+    sample and epoch for its actor and critic, takes as long as the rollout. The env's Warp kernels are unaffected.
+    """
+    torch.set_flush_denormal(True)
+    torch.backends.cuda.matmul.allow_tf32 = tf32
+    torch.backends.cudnn.allow_tf32 = tf32
+    return init_distributed(device=device)
 
 
 def synchronize(device: torch.device) -> None:
