@@ -4,6 +4,7 @@
     python train/bench.py --device cuda --mode env --num-envs 1024 4096 8192 16384      # env and physics
     python train/bench.py --device cuda --mode env --policy checkpoints/teacher.pt       # ... and a tracking policy
     python train/bench.py --device cuda --mode reference --num-envs 8192                # motion library
+    python train/bench.py --device cuda --mode ppo --num-envs 4096 --policy checkpoints/teacher.pt  # stage-1 PPO
     python train/bench.py --device cpu --mode env --num-envs 4 16
 
 ``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
@@ -16,7 +17,11 @@ every few steps: the worst case of the reset stages. With ``--policy`` the same 
 policy's actions (computed outside the timed step, which is timed between syncs), the training regime of tracking
 robots and rare resets; its ratio is to the same physics-only run, and physics-only with robots standing under stiff
 PD (``physics`` mode's setting, two feet in contact as in tracking) is printed beside it. ``reference``: the
-reference-window kernel and time advance (k future frames) over the default dataset.
+reference-window kernel and time advance (k future frames) over the default dataset. ``ppo``: the teacher's PPO
+iteration on the env (the stage-1 networks and defaults, from ``--policy``'s weights when given): its rollout
+(policy, env steps and storage) and its update timed apart, the update with float32 and with TF32 matmuls, beside
+the same env stepped by the same policy alone (the policy outside the timed steps), so that the PPO samples/s of
+training compare with the env-only rate at the same env count.
 Env-steps count robots: 4096 envs stepped once make 4096 env-steps. The last line printed is one JSON object. A
 benchmark prints measurements; it never passes or fails.
 """
@@ -45,7 +50,7 @@ class Args:
     """Warp device (``cpu``, ``cuda`` or ``cuda:N``)."""
     num_envs: tuple[int, ...] = (1024, 4096, 8192, 16384)
     """World counts to measure, one simulator (and env) each."""
-    mode: Literal["physics", "env", "reference"] = "physics"
+    mode: Literal["physics", "env", "reference", "ppo"] = "physics"
     """What a step contains."""
     steps: int = 200
     """Timed control steps per world count."""
@@ -60,7 +65,10 @@ class Args:
     seed_count: int = 25
     """Generator seeds per family of the procedural dataset (``env`` and ``reference`` modes)."""
     policy: Path | None = None
-    """``env`` mode: a checkpoint whose policy also drives the env (teacher, student or adapted)."""
+    """``env`` mode: a checkpoint whose policy also drives the env (teacher, student or adapted); ``ppo`` mode: a
+    teacher checkpoint whose networks and normalisers start the learner (else fresh networks)."""
+    iterations: int = 3
+    """Timed PPO iterations (rollouts, and updates per precision) per world count in ``ppo`` mode."""
     sim: SimConfig = SimConfig()
     """Physics settings (``world_count`` is overridden by ``num_envs``)."""
 
@@ -232,6 +240,66 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
     }
 
 
+def measure_ppo(args: Args, world_count: int, library) -> dict:
+    """One stage-1 PPO iteration, its rollout and its update timed apart, and the env alone under the same policy."""
+    import torch
+
+    from unitracker.env import TrackingEnv, teacher_env_config
+    from unitracker.learn.checkpoint import load_checkpoint
+    from unitracker.learn.models import ActorCritic
+    from unitracker.learn.ppo import PPO, PPOConfig
+    from unitracker.learn.runs import teacher_layout
+
+    device = wp.get_device(args.device)
+    config = teacher_env_config(world_count)
+    config = dataclasses.replace(config, sim=dataclasses.replace(args.sim, world_count=world_count))
+    env = TrackingEnv(config, library, device=device)
+    torch_device = env.action.device
+    actor_critic = ActorCritic(env.obs_layout.teacher_size, env.obs_layout.critic_size, env.joint_count,
+                               generator=torch.Generator().manual_seed(0), device=torch_device)
+    ppo = PPO(actor_critic, world_count, PPOConfig(), device=torch_device)
+    if args.policy is not None:
+        learner = load_checkpoint(args.policy, layout=teacher_layout(env.obs_layout), restore_global_rng=False).learner
+        ppo.actor_critic.load_state_dict(learner["actor_critic"])
+        ppo.normalizers.load_state_dict(learner["normalizers"])
+    samples = ppo.config.steps_per_env * world_count
+    obs = ppo.collect(env, env.reset())  # warm-up: kernel compiles, graph capture
+    collect_s = 0.0
+    for _ in range(args.iterations):
+        wp.synchronize_device(device)
+        start = time.perf_counter()
+        obs = ppo.collect(env, obs)
+        wp.synchronize_device(device)
+        collect_s += (time.perf_counter() - start) / args.iterations
+    update_s, precision = {}, (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32)
+    try:
+        for name, tf32 in (("fp32", False), ("tf32", True)):
+            torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = tf32
+            ppo.update()  # warm-up: cuBLAS picks its kernels for these shapes
+            update_s[name] = _timed(ppo.update, args.iterations, device) / args.iterations
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = precision
+    env_s = 0.0
+    with torch.inference_mode():
+        for _ in range(args.iterations * ppo.config.steps_per_env):
+            actions = ppo.act_inference(obs)
+            wp.synchronize_device(device)
+            start = time.perf_counter()
+            obs = env.step(actions)[0]
+            wp.synchronize_device(device)
+            env_s += time.perf_counter() - start
+    env_rate = world_count * args.iterations * ppo.config.steps_per_env / env_s
+    result = {"num_envs": world_count, "samples_per_iteration": samples, "env_steps_per_s": env_rate,
+              "collect_samples_per_s": samples / collect_s}
+    for name, seconds in update_s.items():
+        result[f"update_samples_per_s_{name}"] = samples / seconds
+        result[f"ppo_samples_per_s_{name}"] = samples / (collect_s + seconds)
+        result[f"ppo_over_env_{name}"] = samples / (collect_s + seconds) / env_rate
+    del ppo, env
+    gc.collect()
+    return result
+
+
 def measure_reference(args: Args, world_count: int, library) -> dict:
     from unitracker.kernels.reference import measure_reference_throughput
 
@@ -269,6 +337,16 @@ def main(args: Args) -> None:
                           f"ratio {r['policy_env_over_physics']:.2f} (physics with robots standing: "
                           f"{r['standing_physics_control_steps_per_s']:,.0f}/s), episodes ending on "
                           f"{100 * r['policy_episode_end_fraction']:.2f} % of env-steps")
+        elif args.mode == "ppo":
+            results = [measure_ppo(args, n, library) for n in args.num_envs]
+            print(f"stage-1 PPO on {device} ({args.sim.solver_settings()}), samples/s")
+            print(f"{'envs':>7} {'env only':>10} {'rollout':>10} {'update fp32':>12} {'update tf32':>12} "
+                  f"{'PPO fp32':>10} {'PPO tf32':>10} {'ratio fp32':>11} {'ratio tf32':>11}")
+            for r in results:
+                print(f"{r['num_envs']:>7} {r['env_steps_per_s']:>10,.0f} {r['collect_samples_per_s']:>10,.0f} "
+                      f"{r['update_samples_per_s_fp32']:>12,.0f} {r['update_samples_per_s_tf32']:>12,.0f} "
+                      f"{r['ppo_samples_per_s_fp32']:>10,.0f} {r['ppo_samples_per_s_tf32']:>10,.0f} "
+                      f"{r['ppo_over_env_fp32']:>11.2f} {r['ppo_over_env_tf32']:>11.2f}")
         else:
             results = [measure_reference(args, n, library) for n in args.num_envs]
             for r in results:

@@ -1,5 +1,6 @@
-"""train/bench.py's env mode at a tiny CPU size: it measures the zero-action env, the policy-driven env and both
-physics baselines, and reports them in its JSON last line. (A smoke test of the script, not a timing.)"""
+"""train/bench.py's env and ppo modes at a tiny CPU size: the env mode measures the zero-action env, the
+policy-driven env and both physics baselines; the ppo mode the rollout, the update at both precisions and the env
+alone. Both report in their JSON last line. (Smoke tests of the script, not timings.)"""
 
 from __future__ import annotations
 
@@ -28,3 +29,18 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     assert row["physics_share_of_env_step"] == pytest.approx(1.0 - row["ms_env_kernels"] / row["ms_per_env_step"])
     assert set(row["stage_ms"]) >= {"actions", "physics", "reference", "dones_rewards", "observations", "resets",
                                     "student_obs"}
+
+
+def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, capsys):
+    bench = train_script("bench")
+    bench.main(bench.Args(device="cpu", mode="ppo", num_envs=(2,), iterations=1, seed_count=1,
+                          policy=REPO / "checkpoints" / "teacher.pt"))
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    (row,) = result["results"]
+    assert row["num_envs"] == 2 and row["samples_per_iteration"] == 24 * 2
+    for precision in ("fp32", "tf32"):
+        collect, update = row["collect_samples_per_s"], row[f"update_samples_per_s_{precision}"]
+        assert collect > 0 and update > 0
+        assert row[f"ppo_samples_per_s_{precision}"] == pytest.approx(1.0 / (1.0 / collect + 1.0 / update))
+        assert row[f"ppo_over_env_{precision}"] == pytest.approx(row[f"ppo_samples_per_s_{precision}"]
+                                                                 / row["env_steps_per_s"])
