@@ -207,6 +207,24 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     return result
 
 
+def _time_policy_steps(env, act, obs, steps: int, device) -> tuple[float, int, dict]:
+    """Step ``env`` ``steps`` times from ``obs`` with ``act``'s actions, each step timed between syncs (the policy
+    outside). Returns the seconds in ``env.step``, the env-steps that ended an episode, and the last observation."""
+    import torch
+
+    elapsed, ended = 0.0, torch.zeros((), dtype=torch.int64, device=env.action.device)
+    with torch.inference_mode():
+        for _ in range(steps):
+            actions = act(obs)
+            wp.synchronize_device(device)
+            start = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(actions)
+            wp.synchronize_device(device)
+            elapsed += time.perf_counter() - start
+            ended += (terminated.bool() | truncated.bool()).sum()
+    return elapsed, int(ended), obs
+
+
 def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -> dict:
     """The env stepped by ``args.policy`` from a fresh reset: steps/s (each step timed between syncs, the policy
     outside) and its ratio to ``physics_rate`` (physics-only control steps/s of the same run), the fraction of
@@ -215,28 +233,19 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
 
     from unitracker.eval.policies import policy_from_checkpoint
 
-    device = wp.get_device(args.device)
     act = policy_from_checkpoint(args.policy, env)
     obs = env.reset()
     with torch.inference_mode():
         for _ in range(args.warmup_steps):
             obs = env.step(act(obs))[0]
-        elapsed, ended = 0.0, torch.zeros((), dtype=torch.int64, device=env.action.device)
-        for _ in range(args.steps):
-            actions = act(obs)
-            wp.synchronize_device(device)
-            start = time.perf_counter()
-            obs, _, terminated, truncated, _ = env.step(actions)
-            wp.synchronize_device(device)
-            elapsed += time.perf_counter() - start
-            ended += (terminated.bool() | truncated.bool()).sum()
+    elapsed, ended, _ = _time_policy_steps(env, act, obs, args.steps, wp.get_device(args.device))
     standing = measure_physics(args, world_count, gain_scale=args.gain_scale)
     rate = world_count * args.steps / elapsed
     return {
         "policy_env_steps_per_s": rate,
         "policy_env_over_physics": rate / physics_rate,
         "standing_physics_control_steps_per_s": standing["control_steps_per_s"],
-        "policy_episode_end_fraction": int(ended) / (world_count * args.steps),
+        "policy_episode_end_fraction": ended / (world_count * args.steps),
     }
 
 
@@ -279,16 +288,9 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
             update_s[name] = _timed(ppo.update, args.iterations, device) / args.iterations
     finally:
         torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = precision
-    env_s = 0.0
-    with torch.inference_mode():
-        for _ in range(args.iterations * ppo.config.steps_per_env):
-            actions = ppo.act_inference(obs)
-            wp.synchronize_device(device)
-            start = time.perf_counter()
-            obs = env.step(actions)[0]
-            wp.synchronize_device(device)
-            env_s += time.perf_counter() - start
-    env_rate = world_count * args.iterations * ppo.config.steps_per_env / env_s
+    env_steps = args.iterations * ppo.config.steps_per_env
+    env_s = _time_policy_steps(env, ppo.act_inference, obs, env_steps, device)[0]
+    env_rate = world_count * env_steps / env_s
     result = {"num_envs": world_count, "samples_per_iteration": samples, "env_steps_per_s": env_rate,
               "collect_samples_per_s": samples / collect_s}
     for name, seconds in update_s.items():
