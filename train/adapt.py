@@ -144,14 +144,14 @@ def select_clips(dataset, args: Args) -> list:
     if bool(args.clips) == (args.from_csv is not None):
         raise SystemExit("choose the clips with exactly one of --clips and --from-csv")
     names = list(args.clips) if args.clips else worst_clips(args.from_csv, args.worst)
-    by_name = {clip.name: clip for clip in dataset.clips}
-    unknown = [name for name in names if name not in by_name]
-    if unknown:
-        raise SystemExit(f"clips {unknown} are not in the dataset (same --seed-count/--families/--real as the "
-                         f"evaluation?); it has e.g. {sorted(by_name)[:5]}")
+    try:
+        clips = dataset.named(names)
+    except KeyError as e:
+        raise SystemExit(f"clips {e.args[0]} are not in the dataset (same --seed-count/--families/--real as the "
+                         f"evaluation?); it has e.g. {sorted(c.name for c in dataset.clips)[:5]}") from None
     if len(set(names)) != len(names):
         raise SystemExit(f"clips listed twice: {sorted({n for n in names if names.count(n) > 1})}")
-    return [by_name[name] for name in names]
+    return clips
 
 
 def default_run_dir(args: Args, clip_names: list[str]) -> Path:

@@ -47,11 +47,10 @@ def main(args: Args) -> None:
     torch.set_flush_denormal(True)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, real=args.real))
-    by_name = {clip.name: clip for clip in dataset.clips}
-    unknown = [name for name in args.clips if name not in by_name]
-    if unknown:
-        raise SystemExit(f"unknown clips {unknown}; see python train/dataset.py list")
-    clips = [by_name[name] for name in args.clips]
+    try:
+        clips = dataset.named(args.clips)
+    except KeyError as e:
+        raise SystemExit(f"unknown clips {e.args[0]}; see python train/dataset.py list") from None
     library = MotionLibrary.from_clips(clips, device=args.device)
     max_frames = int(library.clip_frame_count.numpy().max())
     config = evaluation_config(teacher_env_config(len(clips), gain_scale=args.gain_scale), len(clips),

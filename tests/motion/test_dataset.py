@@ -203,6 +203,11 @@ def test_default_dataset_without_real_clips(monkeypatch, synthetic_clips, tmp_pa
     assert any("offline" in n for n in dataset.manifest.notes)
     assert any(n.startswith("filtered out proc/box_lift/000") for n in dataset.manifest.notes)
     assert len(dataset.split_clips(Split.TEST)) == 6
+    names = [procedural[3].name, procedural[0].name]
+    assert [c.name for c in dataset.named(names)] == names, "in the order asked, from any split"
+    with pytest.raises(KeyError) as unknown:
+        dataset.named([names[0], "proc/box_lift/000", "proc/none/000"])
+    assert unknown.value.args[0] == ["proc/box_lift/000", "proc/none/000"]
 
 
 def test_no_procedural_family_leaves_the_real_clips_alone(amp_clips, amp_cache, kinematics):

@@ -21,6 +21,7 @@ from unitracker.learn import DAgger, save_checkpoint
 from unitracker.learn.residual import adapt_layout, load_adapted, student_digest
 from unitracker.learn.runs import load_student, plain, student_layout
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
+from unitracker.motion.dataset import Dataset
 
 REPO = Path(__file__).resolve().parents[2]
 LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
@@ -151,7 +152,8 @@ def test_the_worst_clips_of_an_evaluation_csv(tmp_path, adapt_module):
     assert adapt_module.worst_clips(path, 4) == ["early_fail", "late_fail", "no_frames", "worse"]
     assert adapt_module.worst_clips(path, 1) == ["early_fail"]
     args = adapt_module.Args(from_csv=path, worst=2)
-    dataset = SimpleNamespace(clips=[SimpleNamespace(name=name) for name in ("late_fail", "early_fail", "good")])
+    dataset = Dataset(clips=tuple(SimpleNamespace(name=name) for name in ("late_fail", "early_fail", "good")),
+                      manifest=None, filter_report=None)
     assert [clip.name for clip in adapt_module.select_clips(dataset, args)] == ["early_fail", "late_fail"]
     with pytest.raises(SystemExit, match="not in the dataset"):
         adapt_module.select_clips(dataset, adapt_module.Args(clips=("good", "missing")))

@@ -297,6 +297,18 @@ class Dataset:
         """The clips of one split, in manifest order."""
         return self.manifest.select(self.clips, split)
 
+    def named(self, names) -> list[MotionClip]:
+        """The clips of ``names`` (any split), in that order.
+
+        Raises:
+            KeyError: with the list of the names the dataset does not hold as its argument.
+        """
+        by_name = {clip.name: clip for clip in self.clips}
+        unknown = [name for name in names if name not in by_name]
+        if unknown:
+            raise KeyError(unknown)
+        return [by_name[name] for name in names]
+
 
 def default_dataset(config: DatasetConfig = DatasetConfig(), *, real_cache: Path | None = None,
                     kinematics=None) -> Dataset:
