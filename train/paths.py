@@ -84,18 +84,17 @@ def root_path(tracker, clip, label: str) -> RootPath:
 
     reference_root = tracker.contract.body_names.index(robot.ROOT_BODY_NAME)  # clips keep the contract's bodies
     root = 1 + reference_root  # MuJoCo's body 0 is the world
-    robot_xy, reference_xy, failures = [], [], []
+    robot_xy, reference_xy = [], []
 
     def record(t) -> None:
         robot_xy.append(t.data.xpos[root, :2].copy())
         reference_xy.append(t.reference_now.body_pos_w[0, reference_root, :2].copy())
-        failures.append(t.failure())
 
-    tracker.run_clip(clip, on_frame=record)
-    failed = [i for i, failure in enumerate(failures) if failure]
+    rollout = tracker.run_clip(clip, on_frame=record)
+    failed = rollout.failure_step is not None
     return RootPath(policy=label, clip=clip.name, robot_xy=np.stack(robot_xy), reference_xy=np.stack(reference_xy),
-                    first_failure=failures[failed[0]] if failed else "",
-                    steps_before_failure=failed[0] if failed else len(failures) - 1)
+                    first_failure=rollout.metrics.failure,
+                    steps_before_failure=rollout.failure_step if failed else len(robot_xy) - 1)
 
 
 def plot_paths(paths: list[RootPath], path: Path) -> None:

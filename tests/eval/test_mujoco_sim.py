@@ -219,10 +219,18 @@ def test_loop_plays_a_clip_end_to_end(onnx_policy, clips):
     table = format_clip_table([rollout])
     assert "turn/0" in table and f"{m.mpkpe_mm:.1f}" in table
 
+    assert (rollout.failure_step is None) == (m.failure == "")
+
+    # A tolerance below any real error fails the first step: early termination stops there, and without it the
+    # clip plays on while the failure keeps the step where it was first seen.
+    strict = dataclasses.replace(MujocoSimConfig(), keypoint_distance_limit=1e-9)
+    stopped = MujocoTracker(onnx_policy, config=strict).run_clip(clips[0])
+    assert stopped.metrics.failure == "tracking" and stopped.failure_step == 1
+    assert not stopped.metrics.success and stopped.metrics.frames_tracked == 2
+    played = MujocoTracker(onnx_policy, config=dataclasses.replace(strict, early_termination=False)).run_clip(clips[0])
+    assert played.metrics.failure == "tracking" and played.failure_step == 1 and played.metrics.frames_tracked == 40
+
     tracker = MujocoTracker(onnx_policy)
-    stopped = tracker.run_clip(clips[0])
-    if stopped.metrics.failure:
-        assert not stopped.metrics.success and stopped.metrics.frames_tracked < 40
     tracker.reset(clips[0])
     assert tracker.keypoint_distance() < 1e-6, "reference state initialisation starts on the reference"
 

@@ -177,6 +177,9 @@ class ClipRollout:
     first failure seen."""
     step_ms: np.ndarray
     """Host time [ms] of each control step's observation build plus policy call, shape [control steps]."""
+    failure_step: int | None = None
+    """The control step (1 = the first after the reset) at which ``metrics.failure`` was first seen; None
+    without a failure."""
 
 
 class MujocoTracker:
@@ -309,20 +312,22 @@ class MujocoTracker:
         record()
         if on_frame is not None:
             on_frame(self)
-        failure, step_ms = "", []
-        for _ in range(1, clip.frame_count):
+        failure, failure_step, step_ms = "", None, []
+        for step in range(1, clip.frame_count):
             step_ms.append(self.step())
             record()
             if on_frame is not None:
                 on_frame(self)
-            failure = failure or self.failure()
+            if not failure:
+                failure = self.failure()
+                failure_step = step if failure else None
             if failure == "nonfinite" or (failure and self.config.early_termination) or self.reference.done(self.time):
                 break
         stacked = {k: np.stack(v) for k, v in records.items()}
         metrics = evaluate_clip(clip.name, body_pos_w=stacked["body"], ref_body_pos_w=stacked["ref_body"],
                                 joint_vel=stacked["joint_vel"], ref_joint_vel=stacked["ref_joint_vel"],
                                 fps=self.contract.control_rate_hz, frame_count=clip.frame_count, failure=failure)
-        return ClipRollout(metrics=metrics, step_ms=np.asarray(step_ms))
+        return ClipRollout(metrics=metrics, step_ms=np.asarray(step_ms), failure_step=failure_step)
 
 
 def evaluate_clips(policy, clips: Sequence[MotionClip], *, contract=None, config: MujocoSimConfig = MujocoSimConfig(),
