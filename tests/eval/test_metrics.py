@@ -12,8 +12,11 @@ from unitracker.eval import (
     ClipMetrics,
     acc_dist,
     evaluate_clip,
+    heading_yaw,
+    keypoint_errors_mm,
     mpkpe_local_mm,
     mpkpe_mm,
+    pooled_keypoint_errors_mm,
     root_drift_m,
     success,
     summarize,
@@ -51,6 +54,38 @@ def test_local_mpkpe_removes_the_drift_of_the_whole_body_and_root_drift_measures
     assert root_drift_m(robot, reference) == pytest.approx(0.5)  # horizontal only: the 2 cm up do not count
     robot[0] += [1.0, 1.0, 0.0]  # an earlier frame does not count
     assert root_drift_m(robot, reference) == pytest.approx(0.5)
+
+
+def test_keypoint_offsets_are_signed_means_in_the_reference_heading_frame():
+    yaw = np.array([0.0, math.pi / 2])
+    quat = np.stack([np.zeros(2), np.zeros(2), np.sin(yaw / 2), np.cos(yaw / 2)], axis=-1)  # (x, y, z, w)
+    np.testing.assert_allclose(heading_yaw(quat), yaw, atol=1e-12)
+    reference = np.zeros((2, 2, 3))
+    robot = np.zeros((2, 2, 3))
+    # Keypoint 0 is 10 mm behind the reference on both frames: -x at yaw 0, -y once the reference faces +y.
+    robot[0, 0] = [-0.010, 0.0, 0.0]
+    robot[1, 0] = [0.0, -0.010, 0.0]
+    # Keypoint 1 is 20 mm low, then 20 mm high: a distance of 20 mm, an offset of zero.
+    robot[0, 1] = [0.0, 0.0, -0.020]
+    robot[1, 1] = [0.0, 0.0, 0.020]
+    distance, offset = keypoint_errors_mm(robot, reference, yaw)
+    np.testing.assert_allclose(distance, [10.0, 20.0], atol=1e-9)
+    np.testing.assert_allclose(offset, [[-10.0, 0.0, 0.0], [0.0, 0.0, 0.0]], atol=1e-9)
+    with pytest.raises(ValueError, match="ref_yaw"):
+        keypoint_errors_mm(robot, reference, yaw[:1])
+
+    # Per clip through evaluate_clip, pooled over frames: a 2-frame clip and a 6-frame clip weigh 1 : 3.
+    def clip(frames, shift_m):
+        ref = np.zeros((frames, 2, 3))
+        return evaluate_clip("c", body_pos_w=ref + [0.0, 0.0, shift_m], ref_body_pos_w=ref,
+                             joint_vel=np.zeros((frames, 1)), ref_joint_vel=np.zeros((frames, 1)), fps=FPS,
+                             frame_count=frames, failure="", ref_yaw=np.zeros(frames))
+    distance, offset = pooled_keypoint_errors_mm([clip(2, -0.04), clip(6, 0.02)])
+    np.testing.assert_allclose(distance, [25.0, 25.0])
+    np.testing.assert_allclose(offset[:, 2], [5.0, 5.0])
+    assert pooled_keypoint_errors_mm([_clip("x", 3, 3, error_m=0.0, vel_error=0.0, failed=False)]) is None
+    assert json.loads(summarize([clip(2, -0.04)]).to_json())["clips"][0]["keypoint_offset_mm"] == [
+        [0.0, 0.0, -40.0], [0.0, 0.0, -40.0]]
 
 
 def test_failure_names_of_done_reasons():

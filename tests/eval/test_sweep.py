@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from unitracker import robot
 from unitracker.env import TrackingEnv, teacher_env_config
 from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
@@ -26,3 +28,9 @@ def test_a_folding_robot_fails_and_the_sweep_names_the_failure(env_clips, device
     assert folded.frames_tracked < folded.frame_count
     assert steady.success == (steady.failure == "")
     assert steady.frames_tracked > folded.frames_tracked
+    for clip in (steady, folded):
+        assert len(clip.keypoint_error_mm) == len(clip.keypoint_offset_mm) == len(robot.KEYPOINT_BODY_NAMES)
+        # MPKPE is the mean over keypoints of each keypoint's mean distance; no offset exceeds its distance.
+        assert sum(clip.keypoint_error_mm) / len(clip.keypoint_error_mm) == pytest.approx(clip.mpkpe_mm, rel=1e-9)
+        for distance, offset in zip(clip.keypoint_error_mm, clip.keypoint_offset_mm):
+            assert sum(o * o for o in offset) ** 0.5 <= distance + 1e-9

@@ -11,11 +11,11 @@ from unitracker.learn.checkpoint import load_checkpoint
 
 
 
-def _args(module, run_dir: Path, iterations: int, resume: Path | None = None, init: Path | None = None):
+def _args(module, run_dir: Path, iterations: int, resume: Path | None = None, init: Path | None = None, **overrides):
     ppo = dataclasses.replace(module.PPOConfig(), steps_per_env=8, mini_batch_count=2, epoch_count=2)
     model = module.ActorCriticConfig(actor_hidden_dims=(32,), critic_hidden_dims=(32,))
     return module.Args(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume, init=init,
-                       save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model)
+                       save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model, **overrides)
 
 
 def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script):
@@ -67,8 +67,12 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script):
 
     # A new run from the shipped file starts from its policy and normalisers: after one more iteration its
     # normalisers have seen the three iterations of the shipped run and one of its own.
-    module.main(_args(module, tmp_path / "warm", 1, init=shipped))
+    # It may change the reward table, which the env is built with and the run's config records.
+    reward = dataclasses.replace(module.RewardConfig(), keypoint_sigma=0.15)
+    module.main(_args(module, tmp_path / "warm", 1, init=shipped, reward=reward))
     warm = load_checkpoint(tmp_path / "warm" / "checkpoint.pt", layout=straight.layout, restore_global_rng=False)
     assert warm.iteration == 1
+    assert warm.config["env"]["reward"]["keypoint_sigma"] == 0.15
+    assert straight.config["env"]["reward"]["keypoint_sigma"] == module.RewardConfig().keypoint_sigma
     count = "teacher.count"
     assert warm.learner["normalizers"][count] > straight.learner["normalizers"][count] > 0

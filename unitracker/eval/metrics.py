@@ -14,6 +14,10 @@ velocities next to the reference's. Definitions, per clip:
 * root drift [m]: the horizontal (x, y) distance between the robot's and the reference's root on the last tracked
   frame. A robot that holds the pose but falls behind a walking reference shows a small local MPKPE and a drift
   near the tracking tolerance;
+* keypoint offsets [mm]: per keypoint, the mean signed error ``p_tk - p^_tk`` expressed in the reference root's
+  heading frame (x forward, y left, z up; yaw only), beside the keypoint's mean distance. A policy that holds a
+  posture slightly off the reference (crouched, leaning) shows offsets close to the distances; one that scatters
+  around the reference shows offsets near zero;
 * Vel-Dist [rad/s]: ``mean_t mean_j |qd_tj - qd^_tj|`` over the ``T`` frames and ``J`` joints, with the robot's
   measured joint velocities and the reference's joint velocities (the mean absolute difference, not an L2 norm);
 * Acc-Dist [rad/s²]: the same for joint accelerations, both taken by forward differences of the joint velocities,
@@ -40,8 +44,11 @@ __all__ = [
     "TrackingSummary",
     "acc_dist",
     "evaluate_clip",
+    "heading_yaw",
+    "keypoint_errors_mm",
     "mpkpe_local_mm",
     "mpkpe_mm",
+    "pooled_keypoint_errors_mm",
     "root_drift_m",
     "success",
     "summarize",
@@ -94,6 +101,35 @@ def root_drift_m(body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray) -> float:
     _check_shapes(body_pos_w, ref_body_pos_w, 3, "body_pos_w")
     offset = np.asarray(body_pos_w[-1, 0, :2], np.float64) - ref_body_pos_w[-1, 0, :2]
     return float(np.linalg.norm(offset))
+
+
+def heading_yaw(quat_xyzw: np.ndarray) -> np.ndarray:
+    """Yaw [rad] of orientations (x, y, z, w), shape [..., 4] -> [...]: the heading, rotation about world z."""
+    x, y, z, w = np.moveaxis(np.asarray(quat_xyzw, np.float64), -1, 0)
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def keypoint_errors_mm(body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray,
+                       ref_yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per keypoint: the mean distance and the mean signed offset to the reference, in the heading frame [mm].
+
+    Args:
+        body_pos_w: Robot keypoint positions [m], world frame, shape [T, K, 3].
+        ref_body_pos_w: Reference keypoint positions [m], world frame, shape [T, K, 3].
+        ref_yaw: The reference root's heading [rad] per frame, shape [T] (:func:`heading_yaw`).
+
+    Returns:
+        ``(distance [K], offset [K, 3])``: ``1000 · mean_t ||p_tk - p^_tk||`` and ``1000 · mean_t R_z(-yaw_t)
+        (p_tk - p^_tk)`` (x forward, y left, z up).
+    """
+    _check_shapes(body_pos_w, ref_body_pos_w, 3, "body_pos_w")
+    if np.shape(ref_yaw) != np.shape(body_pos_w)[:1]:
+        raise ValueError(f"ref_yaw has shape {np.shape(ref_yaw)}; expected ({len(body_pos_w)},)")
+    error = np.asarray(body_pos_w, np.float64) - ref_body_pos_w
+    cos, sin = np.cos(ref_yaw)[:, None], np.sin(ref_yaw)[:, None]
+    local = np.stack([cos * error[..., 0] + sin * error[..., 1], cos * error[..., 1] - sin * error[..., 0],
+                      error[..., 2]], axis=-1)
+    return 1000.0 * np.linalg.norm(error, axis=-1).mean(0), 1000.0 * local.mean(0)
 
 
 def vel_dist(joint_vel: np.ndarray, ref_joint_vel: np.ndarray) -> float:
@@ -150,10 +186,15 @@ class ClipMetrics:
     failure: str
     """The failure termination that ended the rollout (``"fall"``, ``"tracking"``, ``"nonfinite"``,
     ``"overflow"``), or ``""``: none."""
+    keypoint_error_mm: tuple[float, ...] = ()
+    """Mean distance of each keypoint [mm] (:func:`keypoint_errors_mm`); empty without the reference heading."""
+    keypoint_offset_mm: tuple[tuple[float, float, float], ...] = ()
+    """Mean signed offset of each keypoint [mm], reference heading frame (x forward, y left, z up)."""
 
 
 def evaluate_clip(name: str, *, body_pos_w: np.ndarray, ref_body_pos_w: np.ndarray, joint_vel: np.ndarray,
-                  ref_joint_vel: np.ndarray, fps: float, frame_count: int, failure: str) -> ClipMetrics:
+                  ref_joint_vel: np.ndarray, fps: float, frame_count: int, failure: str,
+                  ref_yaw: np.ndarray | None = None) -> ClipMetrics:
     """All metrics of one clip's rollout.
 
     Args:
@@ -165,6 +206,7 @@ def evaluate_clip(name: str, *, body_pos_w: np.ndarray, ref_body_pos_w: np.ndarr
         fps: Control and reference frame rate [Hz].
         frame_count: Frames of the clip (``T <= frame_count``).
         failure: The failure termination that ended the rollout, ``""`` if none (a time-out or the clip's end).
+        ref_yaw: The reference root's heading [rad] per frame, shape [T]; given, the per-keypoint errors are filled.
     """
     frames_tracked = len(body_pos_w)
     if len(joint_vel) != frames_tracked:
@@ -172,12 +214,17 @@ def evaluate_clip(name: str, *, body_pos_w: np.ndarray, ref_body_pos_w: np.ndarr
                          f"velocities")
     if not 1 <= frames_tracked <= frame_count:
         raise ValueError(f"clip {name!r}: {frames_tracked} frames tracked, expected 1 to {frame_count}")
+    per_keypoint = {}
+    if ref_yaw is not None:
+        distance, offset = keypoint_errors_mm(body_pos_w, ref_body_pos_w, ref_yaw)
+        per_keypoint = {"keypoint_error_mm": tuple(distance.tolist()),
+                        "keypoint_offset_mm": tuple(tuple(row) for row in offset.tolist())}
     return ClipMetrics(name=name, frame_count=frame_count, frames_tracked=frames_tracked,
                        success=success(failed=bool(failure), frames_tracked=frames_tracked, frame_count=frame_count),
                        mpkpe_mm=mpkpe_mm(body_pos_w, ref_body_pos_w), vel_dist=vel_dist(joint_vel, ref_joint_vel),
                        acc_dist=acc_dist(joint_vel, ref_joint_vel, fps),
                        mpkpe_local_mm=mpkpe_local_mm(body_pos_w, ref_body_pos_w),
-                       root_drift_m=root_drift_m(body_pos_w, ref_body_pos_w), failure=failure)
+                       root_drift_m=root_drift_m(body_pos_w, ref_body_pos_w), failure=failure, **per_keypoint)
 
 
 @dataclass(frozen=True)
@@ -241,6 +288,19 @@ def summarize(clips: Sequence[ClipMetrics], *, successful_only: bool = False) ->
         mpkpe_local_mm=pooled([clip.mpkpe_local_mm for clip in chosen], frames),
         clips=clips,
     )
+
+
+def pooled_keypoint_errors_mm(clips: Sequence[ClipMetrics]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The per-keypoint distance [K] and offset [K, 3] pooled over the frames of ``clips`` (the per-clip values
+    weighted by frames tracked); None when no clip carries them."""
+    chosen = [clip for clip in clips if clip.keypoint_error_mm]
+    if not chosen:
+        return None
+    weights = np.array([clip.frames_tracked for clip in chosen], np.float64)
+    weights /= weights.sum()
+    distance = np.einsum("c,ck->k", weights, np.array([clip.keypoint_error_mm for clip in chosen]))
+    offset = np.einsum("c,ckd->kd", weights, np.array([clip.keypoint_offset_mm for clip in chosen]))
+    return distance, offset
 
 
 def _check_shapes(value: np.ndarray, reference: np.ndarray, ndim: int, name: str) -> None:

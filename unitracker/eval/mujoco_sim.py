@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from unitracker.asset import G1_MJCF_PATH
-from unitracker.eval.metrics import ClipMetrics, evaluate_clip
+from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
 from unitracker.eval.mujoco_obs import (
     ReferenceFrames,
     ReferenceMotion,
@@ -300,12 +300,13 @@ class MujocoTracker:
             on_frame: Called after the reset and after every control step (e.g. a video recorder).
         """
         self.reset(clip)
-        records = {k: [] for k in ("body", "ref_body", "joint_vel", "ref_joint_vel")}
+        records = {k: [] for k in ("body", "ref_body", "ref_yaw", "joint_vel", "ref_joint_vel")}
 
         def record() -> None:
             ref = self.reference_now
             records["body"].append(self.data.xpos[self._keypoints].copy())
             records["ref_body"].append(ref.body_pos_w[0, self._keypoints - 1])
+            records["ref_yaw"].append(heading_yaw(ref.body_quat_w[0, self._keypoints[0] - 1]))
             records["joint_vel"].append(self.data.qvel[6:].copy())
             records["ref_joint_vel"].append(ref.joint_vel[0, self._actuated])
 
@@ -326,7 +327,8 @@ class MujocoTracker:
         stacked = {k: np.stack(v) for k, v in records.items()}
         metrics = evaluate_clip(clip.name, body_pos_w=stacked["body"], ref_body_pos_w=stacked["ref_body"],
                                 joint_vel=stacked["joint_vel"], ref_joint_vel=stacked["ref_joint_vel"],
-                                fps=self.contract.control_rate_hz, frame_count=clip.frame_count, failure=failure)
+                                fps=self.contract.control_rate_hz, frame_count=clip.frame_count, failure=failure,
+                                ref_yaw=stacked["ref_yaw"])
         return ClipRollout(metrics=metrics, step_ms=np.asarray(step_ms), failure_step=failure_step)
 
 

@@ -8,7 +8,8 @@ import math
 from collections import Counter, defaultdict
 from pathlib import Path
 
-from unitracker.eval.metrics import ClipMetrics, summarize
+from unitracker import robot
+from unitracker.eval.metrics import ClipMetrics, pooled_keypoint_errors_mm, summarize
 
 __all__ = ["summary_line", "write_report"]
 
@@ -21,10 +22,13 @@ def summary_line(metrics: list[ClipMetrics]) -> dict:
 
 
 def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, str], *, title: str) -> list[Path]:
-    """Write ``clips.csv``, ``summary.json`` and ``summary.png`` under ``out_dir``.
+    """Write ``clips.csv``, ``summary.json``, ``summary.png`` and (when the clips carry them) ``keypoints.csv``
+    under ``out_dir``.
 
     ``summary.json`` holds the metrics over all clips and over the successful ones, the count of each failure
-    termination (``{"tracking": 3, "fall": 1}``) and the metrics per family.
+    termination (``{"tracking": 3, "fall": 1}``) and the metrics per family. ``keypoints.csv``: per keypoint,
+    the mean distance and the mean signed offset (forward, left, up, in the reference's heading frame) over every
+    tracked frame, in mm.
 
     Args:
         metrics: One entry per evaluated clip.
@@ -54,7 +58,23 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
     json_path.write_text(json.dumps(summary, indent=1, allow_nan=False))
     png_path = out_dir / "summary.png"
     _plot(png_path, summary["families"], title)
-    return [csv_path, json_path, png_path]
+    written = [csv_path, json_path, png_path]
+    pooled = pooled_keypoint_errors_mm(metrics)
+    if pooled is not None:
+        written.append(_write_keypoints(out_dir / "keypoints.csv", *pooled))
+    return written
+
+
+def _write_keypoints(path: Path, distance, offset) -> Path:
+    names = robot.KEYPOINT_BODY_NAMES
+    if len(names) != len(distance):
+        raise ValueError(f"{len(distance)} keypoints measured, {len(names)} named")
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["keypoint", "error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm"])
+        for name, d, (x, y, z) in zip(names, distance, offset):
+            writer.writerow([name, f"{d:.1f}", f"{x:.1f}", f"{y:.1f}", f"{z:.1f}"])
+    return path
 
 
 def _plot(path: Path, families: dict[str, dict], title: str) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.env.config import EnvConfig, RandomizationConfig
-from unitracker.eval.metrics import ClipMetrics, evaluate_clip
+from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
 from unitracker.kernels.terminations import failure_name
 
 __all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
@@ -82,7 +82,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         batch = clip_indices[start:start + env.env_count]
         envs = np.arange(len(batch))
         env.reset_envs(envs, clip_ids=batch)
-        records = {k: [] for k in ("body", "ref_body", "joint_vel", "ref_joint_vel")}
+        records = {k: [] for k in ("body", "ref_body", "ref_yaw", "joint_vel", "ref_joint_vel")}
         failure = [""] * len(batch)
         ended_at = np.full(len(batch), -1)
         horizon = int(max(frame_counts[c] for c in batch))
@@ -90,6 +90,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         def record():
             records["body"].append(env.robot.body_pos_w.numpy()[envs][:, keypoints].copy())
             records["ref_body"].append(env.reference.ref_body_pos_w.numpy()[envs, 0][:, keypoints].copy())
+            records["ref_yaw"].append(heading_yaw(env.reference.ref_body_quat_w.numpy()[envs, 0, 0]))
             records["joint_vel"].append(views.hinge_vel.cpu().numpy()[envs].copy())
             records["ref_joint_vel"].append(env.reference.ref_joint_vel.numpy()[envs, 0][:, actuated].copy())
 
@@ -117,5 +118,5 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                 library.clip_names[clip], body_pos_w=stacked["body"][i, :frames],
                 ref_body_pos_w=stacked["ref_body"][i, :frames], joint_vel=stacked["joint_vel"][i, :frames],
                 ref_joint_vel=stacked["ref_joint_vel"][i, :frames], fps=float(fps[clip]),
-                frame_count=int(frame_counts[clip]), failure=failure[i])
+                frame_count=int(frame_counts[clip]), failure=failure[i], ref_yaw=stacked["ref_yaw"][i, :frames])
     return [results[c] for c in clip_indices]
