@@ -6,8 +6,8 @@
 Writes ``clips.csv`` (per clip: the metrics, the failure that ended the clip, root-relative MPKPE, root drift),
 ``summary.json`` (overall, over successful clips, failure counts, per family), ``summary.png`` and
 ``keypoints.csv`` (per keypoint: mean error and mean signed offset, forward/left/up in the reference's heading
-frame, mm) under ``--out-dir``; the last line printed is ``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "mpkpe_local_mm",
-"clips"}``.
+frame, mm) under ``--out-dir``; the last line printed is ``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist",
+"mpkpe_local_mm", "clips"}``.
 Metric definitions: :mod:`unitracker.eval.metrics`.
 """
 

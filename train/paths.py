@@ -91,10 +91,9 @@ def root_path(tracker, clip, label: str) -> RootPath:
         reference_xy.append(t.reference_now.body_pos_w[0, reference_root, :2].copy())
 
     rollout = tracker.run_clip(clip, on_frame=record)
-    failed = rollout.failure_step is not None
+    steps = len(robot_xy) - 1 if rollout.failure_step is None else rollout.failure_step
     return RootPath(policy=label, clip=clip.name, robot_xy=np.stack(robot_xy), reference_xy=np.stack(reference_xy),
-                    first_failure=rollout.metrics.failure,
-                    steps_before_failure=rollout.failure_step if failed else len(robot_xy) - 1)
+                    first_failure=rollout.metrics.failure, steps_before_failure=steps)
 
 
 def plot_paths(paths: list[RootPath], path: Path) -> None:
