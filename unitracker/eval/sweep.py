@@ -71,7 +71,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
 
     if env.config.auto_reset:
         raise ValueError("evaluate with auto_reset off (see evaluation_config)")
-    library = env.library
+    library, reference = env.library, env.reference
     keypoints = list(env.sim.layout.keypoint_body_indices)
     actuated = robot.actuated_indices()
     frame_counts = library.clip_frame_count.numpy()
@@ -87,12 +87,17 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         ended_at = np.full(len(batch), -1)
         horizon = int(max(frame_counts[c] for c in batch))
 
+        # The reference's current frame (window slot 0) is sliced before it is copied to the host, not after.
+        reference_now = (reference.ref_body_pos_w[:, 0], reference.ref_body_quat_w[:, 0, 0],
+                         reference.ref_joint_vel[:, 0])
+
         def record():
+            ref_body_pos, ref_root_quat, ref_joint_vel = (array.numpy()[envs] for array in reference_now)
             records["body"].append(env.robot.body_pos_w.numpy()[envs][:, keypoints].copy())
-            records["ref_body"].append(env.reference.ref_body_pos_w.numpy()[envs, 0][:, keypoints].copy())
-            records["ref_yaw"].append(heading_yaw(env.reference.ref_body_quat_w.numpy()[envs, 0, 0]))
+            records["ref_body"].append(ref_body_pos[:, keypoints])
+            records["ref_yaw"].append(heading_yaw(ref_root_quat))
             records["joint_vel"].append(views.hinge_vel.cpu().numpy()[envs].copy())
-            records["ref_joint_vel"].append(env.reference.ref_joint_vel.numpy()[envs, 0][:, actuated].copy())
+            records["ref_joint_vel"].append(ref_joint_vel[:, actuated])
 
         record()
         if on_step is not None:
