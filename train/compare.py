@@ -1,7 +1,8 @@
-"""Two evaluations of the same clips side by side (``train/evaluate.py --out-dir`` directories).
+"""Two evaluations of the same clips side by side (``train/evaluate.py --out-dir`` directories, or the prefix of the
+same files kept together, as under ``docs/results/``).
 
     python train/compare.py out/eval_base out/eval_sharp --names base sharp
-    python train/compare.py docs/results/teacher/gpu_501it/test docs/results/teacher/test --out out/compare.md
+    python train/compare.py docs/results/teacher/gpu_501it/test docs/results/teacher/test --names GPU GPU+CPU
 
 Prints Markdown: overall metrics with their differences, the clips one policy lost or gained, how many of the clips
 both track the second policy tracks more closely (and the median difference), per-family SR and MPKPE, and per
@@ -23,7 +24,7 @@ from unitracker.eval.compare import compare, format_comparison, read_report
 @dataclass(frozen=True)
 class Args:
     base: tyro.conf.Positional[Path]
-    """The reference evaluation directory."""
+    """The reference evaluation (a directory, or a prefix of ``_summary.json``, ``_clips.csv``, ...)."""
     other: tyro.conf.Positional[Path]
     """The evaluation to compare with it (differences are other − base)."""
     names: tuple[str, str] = ("base", "other")

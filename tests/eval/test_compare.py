@@ -66,3 +66,15 @@ def test_script_prints_markdown_and_a_json_last_line(tmp_path):
     missing = subprocess.run([sys.executable, str(ROOT / "train/compare.py"), str(base_dir), str(tmp_path / "none")],
                              capture_output=True, text=True)
     assert missing.returncode != 0 and "cannot compare" in missing.stderr
+
+
+def test_files_kept_under_a_prefix_read_as_their_directory(tmp_path):
+    base_dir, _ = _reports(tmp_path)
+    flat = tmp_path / "results"
+    flat.mkdir()
+    for name in ("summary.json", "clips.csv", "keypoints.csv"):
+        (flat / f"test_{name}").write_bytes((base_dir / name).read_bytes())
+    from_dir, from_prefix = read_report(base_dir), read_report(flat / "test")
+    assert (from_prefix.overall, from_prefix.clips, from_prefix.keypoints) == (
+        from_dir.overall, from_dir.clips, from_dir.keypoints)
+    assert len(from_prefix.keypoints) == len(robot.KEYPOINT_BODY_NAMES)

@@ -1,9 +1,10 @@
 """Two evaluation reports side by side: what changed between policies scored on the same clips.
 
 Reads the directories :func:`unitracker.eval.report.write_report` writes (``summary.json``, ``clips.csv`` and, when
-present, ``keypoints.csv``). The overall and per-family numbers are the reports' own (pooled over frames); the
-per-clip comparison is over the clips both policies tracked to the end, so that a lost clip does not count as a
-small error.
+present, ``keypoints.csv``), or the same files kept under a common prefix (``docs/results/teacher/test`` for
+``test_summary.json``, ``test_clips.csv``, ``test_keypoints.csv``). The overall and per-family numbers are the
+reports' own (pooled over frames); the per-clip comparison is over the clips both policies tracked to the end, so
+that a lost clip does not count as a small error.
 """
 
 from __future__ import annotations
@@ -22,12 +23,11 @@ _SUMMARY_KEYS = ("success_rate", "mpkpe_mm", "mpkpe_local_mm", "vel_dist", "acc_
 
 @dataclass(frozen=True)
 class ClipRow:
-    """One row of ``clips.csv``."""
+    """What the comparison reads of a row of ``clips.csv`` (columns every report version has)."""
 
     family: str
     success: bool
     mpkpe_mm: float
-    failure: str
 
 
 @dataclass(frozen=True)
@@ -47,17 +47,21 @@ class Report:
 
 
 def read_report(path: Path) -> Report:
-    """Read the report under ``path`` (a ``train/evaluate.py --out-dir``)."""
+    """Read the report under ``path`` (a ``train/evaluate.py --out-dir``), or with ``path`` as its files' prefix."""
     path = Path(path)
-    summary = json.loads((path / "summary.json").read_text())
-    with open(path / "clips.csv", newline="") as f:
+
+    def file(name: str) -> Path:
+        return path / name if path.is_dir() else path.with_name(f"{path.name}_{name}")
+
+    summary = json.loads(file("summary.json").read_text())
+    with open(file("clips.csv"), newline="") as f:
         clips = {
-            row["clip"]: ClipRow(row["family"], row["success"] == "1", float(row["mpkpe_mm"]), row["failure"])
+            row["clip"]: ClipRow(row["family"], row["success"] == "1", float(row["mpkpe_mm"]))
             for row in csv.DictReader(f)
         }
     keypoints = {}
-    if (path / "keypoints.csv").exists():
-        with open(path / "keypoints.csv", newline="") as f:
+    if file("keypoints.csv").exists():
+        with open(file("keypoints.csv"), newline="") as f:
             for row in csv.DictReader(f):
                 keypoints[row["keypoint"]] = tuple(
                     float(row[key]) for key in ("error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm"))
