@@ -112,6 +112,9 @@ def main(args: Args) -> None:
         ppo.actor_critic.load_state_dict(initial.learner["actor_critic"])
         ppo.normalizers.load_state_dict(initial.learner["normalizers"])
         log.print(f"initialised from {args.init} (its iteration {initial.iteration})")
+        changed = _changed_fields(initial.config.get("env", {}).get("reward", {}), plain(args.reward))
+        if changed:
+            log.print(f"the reward table differs from the one it was trained with: {', '.join(changed)}")
     if args.resume is not None:
         resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
         checkpoint = load_checkpoint(resume, layout=layout)
@@ -187,6 +190,12 @@ def main(args: Args) -> None:
     log.print(json.dumps({"iteration": iteration, "wall_s": time.perf_counter() - wall_start,
                           "penalty_scale": penalty_scale}))
     log.close()
+
+
+def _changed_fields(before: dict, after: dict) -> list[str]:
+    """``"name was -> is"`` for each field whose value differs between two plain configs."""
+    return [f"{key} {before[key]} -> {value}" for key, value in after.items()
+            if key in before and before[key] != value]
 
 
 if __name__ == "__main__":

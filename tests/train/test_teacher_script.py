@@ -18,7 +18,7 @@ def _args(module, run_dir: Path, iterations: int, resume: Path | None = None, in
                        save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model, **overrides)
 
 
-def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script):
+def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     """Train 3 iterations straight, and 2 then resume for 1: the final checkpoints hold identical learners."""
     module = train_script("teacher")
     module.main(_args(module, tmp_path / "straight", 3))
@@ -69,10 +69,13 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script):
     # normalisers have seen the three iterations of the shipped run and one of its own.
     # It may change the reward table, which the env is built with and the run's config records.
     reward = dataclasses.replace(module.RewardConfig(), keypoint_sigma=0.15)
+    capsys.readouterr()
     module.main(_args(module, tmp_path / "warm", 1, init=shipped, reward=reward))
+    default_sigma = module.RewardConfig().keypoint_sigma
+    assert f"trained with: keypoint_sigma {default_sigma} -> 0.15" in capsys.readouterr().out
     warm = load_checkpoint(tmp_path / "warm" / "checkpoint.pt", layout=straight.layout, restore_global_rng=False)
     assert warm.iteration == 1
     assert warm.config["env"]["reward"]["keypoint_sigma"] == 0.15
-    assert straight.config["env"]["reward"]["keypoint_sigma"] == module.RewardConfig().keypoint_sigma
+    assert straight.config["env"]["reward"]["keypoint_sigma"] == default_sigma
     count = "teacher.count"
     assert warm.learner["normalizers"][count] > straight.learner["normalizers"][count] > 0
