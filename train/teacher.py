@@ -193,7 +193,7 @@ def main(args: Args) -> None:
 
 
 def _changed_fields(before: dict, after: dict) -> list[str]:
-    """``"name was -> is"`` for each field whose value differs between two plain configs."""
+    """``"name before -> after"`` for each field whose value differs between two plain configs."""
     return [f"{key} {before[key]} -> {value}" for key, value in after.items()
             if key in before and before[key] != value]
 
