@@ -13,6 +13,7 @@ printed is JSON: ``{"lost", "gained", "both", "closer", "median_diff_mm"}``.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +47,7 @@ def main(args: Args) -> None:
         print(f"wrote {args.out}")
     median = comparison.median_diff_mm
     print(json.dumps({"lost": list(comparison.lost), "gained": list(comparison.gained), "both": comparison.both,
-                      "closer": comparison.closer, "median_diff_mm": None if median != median else median}))
+                      "closer": comparison.closer, "median_diff_mm": None if math.isnan(median) else median}))
 
 
 if __name__ == "__main__":

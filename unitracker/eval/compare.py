@@ -16,16 +16,19 @@ import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
+from unitracker.eval.report import KEYPOINT_COLUMNS
+
 __all__ = ["ClipRow", "Comparison", "Report", "compare", "format_comparison", "read_report"]
 
-_SUMMARY_KEYS = ("success_rate", "mpkpe_mm", "mpkpe_local_mm", "vel_dist", "acc_dist")
+_OVERALL_LABELS = {"success_rate": "SR %", "mpkpe_mm": "MPKPE mm", "mpkpe_local_mm": "root-relative mm",
+                   "vel_dist": "Vel-Dist rad/s", "acc_dist": "Acc-Dist rad/s²"}
+"""The overall metrics compared, in order, and their row labels."""
 
 
 @dataclass(frozen=True)
 class ClipRow:
     """What the comparison reads of a row of ``clips.csv`` (columns every report version has)."""
 
-    family: str
     success: bool
     mpkpe_mm: float
 
@@ -56,15 +59,14 @@ def read_report(path: Path) -> Report:
     summary = json.loads(file("summary.json").read_text())
     with open(file("clips.csv"), newline="") as f:
         clips = {
-            row["clip"]: ClipRow(row["family"], row["success"] == "1", float(row["mpkpe_mm"]))
+            row["clip"]: ClipRow(row["success"] == "1", float(row["mpkpe_mm"]))
             for row in csv.DictReader(f)
         }
     keypoints = {}
     if file("keypoints.csv").exists():
         with open(file("keypoints.csv"), newline="") as f:
             for row in csv.DictReader(f):
-                keypoints[row["keypoint"]] = tuple(
-                    float(row[key]) for key in ("error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm"))
+                keypoints[row["keypoint"]] = tuple(float(row[key]) for key in KEYPOINT_COLUMNS[1:])
     return Report(path, summary["all"], summary["successful"], summary["families"], clips, keypoints)
 
 
@@ -105,11 +107,9 @@ def format_comparison(comparison: Comparison, names: tuple[str, str] = ("base", 
     base, other = comparison.base, comparison.other
     a, b = names
     lines = [f"| | {a} | {b} | Δ |", "|---|---|---|---|"]
-    labels = {"success_rate": "SR %", "mpkpe_mm": "MPKPE mm", "mpkpe_local_mm": "root-relative mm",
-              "vel_dist": "Vel-Dist rad/s", "acc_dist": "Acc-Dist rad/s²"}
-    for key in _SUMMARY_KEYS:
+    for key, label in _OVERALL_LABELS.items():
         scale = 100.0 if key == "success_rate" else 1.0
-        lines.append(_row(labels[key], base.overall.get(key), other.overall.get(key), scale))
+        lines.append(_row(label, base.overall.get(key), other.overall.get(key), scale))
     lines.append(_row("MPKPE mm, successful clips", base.successful.get("mpkpe_mm"),
                       other.successful.get("mpkpe_mm")))
     lines.append("")

@@ -11,7 +11,10 @@ from pathlib import Path
 from unitracker import robot
 from unitracker.eval.metrics import ClipMetrics, pooled_keypoint_errors_mm, summarize
 
-__all__ = ["summary_line", "write_report"]
+__all__ = ["KEYPOINT_COLUMNS", "summary_line", "write_report"]
+
+KEYPOINT_COLUMNS = ("keypoint", "error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm")
+"""Header of ``keypoints.csv``."""
 
 
 def summary_line(metrics: list[ClipMetrics]) -> dict:
@@ -71,7 +74,7 @@ def _write_keypoints(path: Path, distance, offset) -> Path:
         raise ValueError(f"{len(distance)} keypoints measured, {len(names)} named")
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["keypoint", "error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm"])
+        writer.writerow(KEYPOINT_COLUMNS)
         for name, d, (x, y, z) in zip(names, distance, offset):
             writer.writerow([name, f"{d:.1f}", f"{x:.1f}", f"{y:.1f}", f"{z:.1f}"])
     return path
