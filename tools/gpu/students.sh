@@ -1,0 +1,16 @@
+# Stage 2 from the shipped teacher: the CVAE and the MLP-DAgger baseline side by side on one GPU, with equal budgets
+# (ITERATIONS each, the shipped student's 200 by default; BUDGET: seconds of training each, a safety stop). Continues
+# runs/students/<arch> when this machine has it. Back: both shipped students, their logs and tensorboard logs.
+source tools/gpu/common.sh
+BUDGET=${BUDGET:-500}
+for ARCH in cvae mlp; do
+  RUN=runs/students/$ARCH
+  FROM=""; [ -f $RUN/checkpoint.pt ] && FROM="--resume $RUN/checkpoint.pt"
+  ( python train/student.py --device cuda --env-count 2048 --iterations ${ITERATIONS:-200} --arch $ARCH \
+      --teacher checkpoints/teacher.pt --eval-every 0 --save-every 25 --time-budget-s $BUDGET --run-dir $RUN $FROM \
+      2>&1 | quiet | tail -30 > $OUT/student_$ARCH.log
+    python train/ship.py $RUN/checkpoint.pt $OUT/student_$ARCH.pt --deployable --half >> $OUT/student_$ARCH.log 2>&1 ) &
+done
+wait
+tar -czf $OUT/students_tb.tgz runs/students/*/tensorboard runs/students/*/config.json
+ls -la $OUT
