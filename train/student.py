@@ -107,6 +107,8 @@ def default_run_dir(args: Args) -> Path:
     name += f"future{args.future_count}_"
     if args.arch == StudentArch.CVAE:
         name += f"kl{args.cvae.kl_weight:g}_"
+        if args.cvae.kl_free_nats > 0.0:
+            name += f"free{args.cvae.kl_free_nats:g}_"
     return Path("runs/student") / f"{name}noise{args.noise_level}"
 
 

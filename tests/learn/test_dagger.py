@@ -154,6 +154,26 @@ def test_the_acting_student_learns_the_teacher_on_the_toy_env(make_student):
     assert history[-1]["loss_action"] < 0.3 * history[0]["loss_action"]
 
 
+def test_free_nats_above_every_samples_kl_leave_only_the_action_loss():
+    """KL weight 1 with free nats far above any KL updates exactly as KL weight 0; with no free nats it does not."""
+    def update(cvae: CVAEConfig):
+        network = CVAE(2, TOY_STUDENT_DIM, TOY_PROPRIO_DIM, 1, cvae, generator=torch.Generator().manual_seed(0))
+        learner = DAgger(network, toy_teacher(), TOY_ENVS, TOY_DAGGER, device="cpu")
+        env = StudentTargetEnv(TOY_ENVS, seed=2)
+        learner.collect(env, env.reset())
+        return learner.update(), learner.state_dict()["network"]
+
+    no_kl_stats, no_kl = update(dataclasses.replace(TOY_CVAE, kl_weight=0.0))
+    free_stats, free = update(dataclasses.replace(TOY_CVAE, kl_weight=1.0, kl_free_nats=1e4))
+    plain_stats, plain = update(dataclasses.replace(TOY_CVAE, kl_weight=1.0))
+    for name in no_kl:
+        torch.testing.assert_close(free[name], no_kl[name], rtol=1e-6, atol=1e-7, msg=name)
+    assert no_kl_stats["kl"] > 0.0 and free_stats["kl"] == no_kl_stats["kl"]  # the logged KL is the unclamped one
+    assert free_stats["loss"] == pytest.approx(no_kl_stats["loss"] + 1e4 / 1, rel=1e-6)
+    assert plain_stats["kl"] != no_kl_stats["kl"]
+    assert not torch.allclose(plain["encoder.mean.weight"], no_kl["encoder.mean.weight"])
+
+
 # Data parallelism ------------------------------------------------------------------------------------------------
 
 WORLD_SIZE = 2

@@ -57,6 +57,10 @@ class CVAEConfig:
     """Entries of the latent ``z`` (the paper's 64; its ablation tries 32, 128, 256)."""
     kl_weight: float = 0.1
     """Weight ``beta`` of ``KL(encoder || prior)`` in the distillation loss (the paper's 0.1)."""
+    kl_free_nats: float = 0.0
+    """Free nats ``lambda``: the loss's KL term is ``max(KL, lambda)`` per sample, so a sample's KL below ``lambda``
+    costs nothing and the encoder is not pulled all the way onto the prior (a remedy for posterior collapse, not in
+    the paper; 0 is the paper's plain KL)."""
     encoder_hidden_dims: tuple[int, ...] = (512, 256, 128)
     """Hidden widths of the encoder MLP (oracle observation -> residual mean and log-std), ELU after each."""
     prior_hidden_dims: tuple[int, ...] = (512, 256, 128)
@@ -145,8 +149,10 @@ class CVAE(nn.Module):
             raise ValueError(f"CVAE initialisation needs a CPU generator, got one on {generator.device}")
         if not 0 < proprio_dim <= student_obs_dim:
             raise ValueError(f"proprio_dim {proprio_dim} must be in (0, student_obs_dim = {student_obs_dim}]")
-        if config.latent_dim < 1 or config.kl_weight < 0.0 or config.action_std_init <= 0.0:
-            raise ValueError(f"need latent_dim >= 1, kl_weight >= 0 and action_std_init > 0, got {config}")
+        if (config.latent_dim < 1 or config.kl_weight < 0.0 or config.kl_free_nats < 0.0
+                or config.action_std_init <= 0.0):
+            raise ValueError("need latent_dim >= 1, kl_weight >= 0, kl_free_nats >= 0 and action_std_init > 0, "
+                             f"got {config}")
         self.teacher_obs_dim = teacher_obs_dim
         self.student_obs_dim = student_obs_dim
         self.proprio_dim = proprio_dim
@@ -168,6 +174,11 @@ class CVAE(nn.Module):
     def kl_weight(self) -> float:
         """Weight ``beta`` of the KL term."""
         return self.config.kl_weight
+
+    @property
+    def kl_free_nats(self) -> float:
+        """KL [nats] below which a sample's KL term costs nothing."""
+        return self.config.kl_free_nats
 
     def prior_distribution(self, student_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Prior mean and std, each [N, latent_dim], of normalised deployable observations [N, student_obs_dim]."""

@@ -10,14 +10,15 @@ that with teacher mixing each env, independently at each step, executes ``a_T`` 
 policy ``beta_k · pi_teacher + (1 - beta_k) · pi_student`` at every state).
 
 Per mini-batch, with ``m`` its valid samples over all processes, ``A`` the action dimensions, ``mu`` the student's
-action mean on the training path and ``beta`` the network's ``kl_weight``::
+action mean on the training path, ``beta`` the network's ``kl_weight`` and ``lambda`` its ``kl_free_nats``::
 
-    L = (1 / |m|) · sum_m [ (||mu - a_T||² + beta · KL(encoder || prior)) / A
+    L = (1 / |m|) · sum_m [ (||mu - a_T||² + beta · max(KL(encoder || prior), lambda)) / A
                             + (1 / A) · sum_a ( (a_T - sg(mu))² / (2 sigma_a²) + log sigma_a ) ]
 
 The first term is the paper's ``L_action + beta · L_KL`` divided by ``A`` (so ``loss_action`` is the mean squared
 error per action entry and ``beta`` keeps the paper's weight relative to the squared norm; the KL is summed over the
-latent entries). The second fits the state-independent action std ``sigma`` (``network.log_std``) by maximum
+latent entries; with ``lambda = 0``, the default, the max is the KL itself, and the logged ``kl`` is always the
+unclamped one). The second fits the state-independent action std ``sigma`` (``network.log_std``) by maximum
 likelihood around the *detached* mean ``sg(mu)``: it moves ``sigma`` only, so every other parameter sees exactly
 the first term; ``sigma`` ends as the per-joint RMS distillation error (a diagnostic, and an exploration scale for a
 later PPO stage). The MLP student has no KL.
@@ -372,7 +373,8 @@ class DAgger:
         target = take("teacher_actions")
         mean, kl, terms = self.network.distill(teacher_obs, student_obs, generator=generator)
         action_dim = mean.shape[-1]
-        objective = ((mean - target).square().sum(-1) + self.network.kl_weight * kl) / action_dim
+        kl_term = kl.clamp(min=self.network.kl_free_nats)
+        objective = ((mean - target).square().sum(-1) + self.network.kl_weight * kl_term) / action_dim
         log_std = self.network.log_std
         std_fit = (0.5 * ((target - mean.detach()) * torch.exp(-log_std)).square() + log_std).mean(-1)
         loss = torch.where(mask, objective + std_fit, 0.0).sum() * (self.distributed.world_size / count)

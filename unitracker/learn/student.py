@@ -44,6 +44,8 @@ class StudentNetwork(Protocol):
     """Parameter-name prefixes :meth:`deploy` does not use; a deployable checkpoint may leave them out."""
     kl_weight: float
     """Weight of the KL term of the loss (0 for students without a latent)."""
+    kl_free_nats: float
+    """KL [nats] below which a sample's KL term costs nothing (0: the plain KL)."""
     log_std: nn.Parameter
     """State-independent action log-std [action_dim]."""
 
@@ -97,6 +99,7 @@ class MLPStudent(nn.Module):
     reads_teacher_obs = False
     training_only = ()
     kl_weight = 0.0
+    kl_free_nats = 0.0
 
     def __init__(self, teacher_obs_dim: int, student_obs_dim: int, action_dim: int,
                  config: MLPStudentConfig = MLPStudentConfig(), *, generator: torch.Generator,
