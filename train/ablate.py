@@ -5,6 +5,7 @@
     python train/ablate.py kl -- --time-budget-s 900            # KL weight 1 / 0.1 / 0.01 / 0.001
     python train/ablate.py arch --noise-levels 0 1 2 -- --time-budget-s 900   # CVAE against MLP-DAgger
     python train/ablate.py free -- --time-budget-s 900          # free nats 0 / 1 / 3 on the KL (not the paper's)
+    python train/ablate.py prior -- --time-budget-s 900         # action loss at the prior mean, weight 0 / 1 (ditto)
     python train/ablate.py latent --values 32 64 --parallel -- --env-count 2048 --time-budget-s 600
 
 Everything after ``--`` goes to every ``train/student.py`` run unchanged (teacher, env count, budget, iterations,
@@ -40,15 +41,16 @@ SWEEPS: dict[str, tuple[str, tuple[str, ...]]] = {
     "kl": ("--kl-weight", ("1", "0.1", "0.01", "0.001")),
     "arch": ("--arch", ("cvae", "mlp")),
     "free": ("--kl-free-nats", ("0", "1", "3")),
+    "prior": ("--prior-action-weight", ("0", "1")),
 }
-"""Sweep name -> (train/student.py flag, the paper's values; ``free``, a posterior-collapse remedy, is not the
-paper's)."""
+"""Sweep name -> (train/student.py flag, the paper's values). Not the paper's: ``free``, a posterior-collapse
+remedy, and ``prior``, an action loss on the deployed path."""
 METRICS = ("success_rate", "mpkpe_mm", "vel_dist", "acc_dist")
 
 
 @dataclass(frozen=True)
 class Args:
-    sweep: tyro.conf.Positional[Literal["latent", "future", "kl", "arch", "free"]]
+    sweep: tyro.conf.Positional[Literal["latent", "future", "kl", "arch", "free", "prior"]]
     """Which ablation."""
     values: tuple[str, ...] = ()
     """Values to run (default: the paper's, see ``SWEEPS``)."""

@@ -109,6 +109,8 @@ def default_run_dir(args: Args) -> Path:
         name += f"kl{args.cvae.kl_weight:g}_"
         if args.cvae.kl_free_nats > 0.0:
             name += f"free{args.cvae.kl_free_nats:g}_"
+        if args.cvae.prior_action_weight > 0.0:
+            name += f"prior{args.cvae.prior_action_weight:g}_"
     return Path("runs/student") / f"{name}noise{args.noise_level}"
 
 

@@ -99,6 +99,24 @@ def test_distill_kl_matches_a_hand_computation_of_the_residual_encoder():
     torch.testing.assert_close(terms["residual_rms"], torch.ones_like(kl))
 
 
+def test_the_kl_gives_the_prior_mean_no_gradient():
+    """The residual encoder's KL depends on the residual, not on the prior's mean (the module docstring)."""
+    cvae = make_cvae()
+    teacher_obs, student_obs = inputs()
+    _, kl, _ = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
+    kl.sum().backward()
+    for name in ("prior.mean.weight", "prior.mean.bias"):
+        assert torch.count_nonzero(getattr(cvae.prior.mean, name.split(".")[-1]).grad) == 0, name
+    assert torch.count_nonzero(cvae.prior.log_std.weight.grad) > 0
+    assert torch.count_nonzero(cvae.encoder.mean.weight.grad) > 0
+
+
+@pytest.mark.parametrize("field", ["kl_weight", "kl_free_nats", "prior_action_weight"])
+def test_negative_loss_weights_are_refused(field):
+    with pytest.raises(ValueError, match=field):
+        make_cvae(dataclasses.replace(SMALL, **{field: -0.1}))
+
+
 def test_latent_log_std_is_clamped():
     cvae = make_cvae(dataclasses.replace(SMALL, latent_log_std_min=-2.0, latent_log_std_max=0.5))
     set_head(cvae.prior.log_std, 10.0)

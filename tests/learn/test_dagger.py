@@ -154,6 +154,25 @@ def test_the_acting_student_learns_the_teacher_on_the_toy_env(make_student):
     assert history[-1]["loss_action"] < 0.3 * history[0]["loss_action"]
 
 
+def test_the_prior_action_weight_adds_the_deployed_actions_error_to_the_loss():
+    """``w · ||mu_0 - a_T||² / A`` on top of the paper's loss; ``mu_0`` the deployed action the rollout executed."""
+    def learner(weight: float) -> DAgger:
+        cvae = dataclasses.replace(TOY_CVAE, rollout_latent=LatentSource.PRIOR_MEAN, prior_action_weight=weight)
+        network = CVAE(2, TOY_STUDENT_DIM, TOY_PROPRIO_DIM, 1, cvae, generator=torch.Generator().manual_seed(0))
+        return DAgger(network, toy_teacher(), TOY_ENVS, TOY_DAGGER, device="cpu")
+
+    plain, weighted = learner(0.0), learner(2.5)
+    env = StudentTargetEnv(TOY_ENVS, seed=3)
+    plain.collect(env, env.reset())
+    batch = {key: value.clone() for key, value in plain.storage.flat().items()}
+    valid = batch["valid"]
+    deployed_error = (batch["student_actions"] - batch["teacher_actions"]).square().mean(-1)[valid].mean().item()
+    assert deployed_error > 0.0
+    base, with_prior = plain.evaluate(batch), weighted.evaluate(batch)
+    assert with_prior["loss"] == pytest.approx(base["loss"] + 2.5 * deployed_error, rel=1e-5)
+    assert with_prior["loss_action"] == base["loss_action"] and with_prior["kl"] == base["kl"]
+
+
 def test_free_nats_above_every_samples_kl_leave_only_the_action_loss():
     """KL weight 1 with free nats far above any KL updates exactly as KL weight 0; with no free nats it does not."""
     def update(cvae: CVAEConfig):

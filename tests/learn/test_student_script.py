@@ -160,13 +160,15 @@ def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
 
 def test_each_ablation_is_one_command_with_its_own_run_dir(student_module):
     commands = [[], ["--arch", "mlp"], ["--latent-dim", "32"], ["--future-count", "10"], ["--kl-weight", "0.01"],
-                ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"], ["--kl-free-nats", "3"]]
+                ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"], ["--kl-free-nats", "3"],
+                ["--prior-action-weight", "1"]]
     parsed = [parse(student_module, *command) for command in commands]
     default = parsed[0]
     assert default.arch == student_module.StudentArch.CVAE and default.cvae.latent_dim == 64
     assert default.cvae.kl_weight == 0.1 and default.future_count == 5 and default.history_length == 25
     assert parsed[2].cvae.latent_dim == 32 and parsed[3].future_count == 10 and parsed[4].cvae.kl_weight == 0.01
     assert default.cvae.kl_free_nats == 0.0 and parsed[7].cvae.kl_free_nats == 3.0
+    assert default.cvae.prior_action_weight == 0.0 and parsed[8].cvae.prior_action_weight == 1.0
     run_dirs = [student_module.default_run_dir(args) for args in parsed]
     assert len(set(run_dirs)) == len(run_dirs)
     assert run_dirs[0] == Path("runs/student/cvae_latent64_future5_kl0.1_noise0")

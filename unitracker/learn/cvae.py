@@ -13,7 +13,11 @@ Three diagonal Gaussians over a latent ``z`` of ``latent_dim`` entries, and a de
   distillation loss uses the decoder mean only (see :mod:`unitracker.learn.dagger` for how ``sigma_D`` is fitted).
 
 Training (:meth:`CVAE.distill`): ``z = mu_post + sigma_eps · n`` with ``n ~ N(0, I)`` from the learner's generator
-(reparameterised), the decoder mean at ``z``, and ``KL(eps || rho)`` summed over the latent entries. Deployment
+(reparameterised), the decoder mean at ``z``, and ``KL(eps || rho)`` summed over the latent entries. With the
+residual encoder the KL's mean term is ``||mu_eps||² / (2 sigma_rho²)``: it does not depend on ``mu_rho``, so the
+KL gives the prior's mean no gradient. ``mu_rho`` learns only through the decoder, as one summand of the training
+path's latent, and nothing in the paper's loss scores the decoder at the deployed latent ``mu_rho`` alone;
+``prior_action_weight`` (not the paper's) adds that term (see :mod:`unitracker.learn.dagger`). Deployment
 (:meth:`CVAE.deploy`): ``z = mu_rho(s_deploy)``, the prior mean, deterministic; optionally ``z = mu_rho + sigma_rho ·
 n`` with caller-supplied noise ``n`` (an explicit input keeps an exported graph free of random ops). The log-stds of
 the latent heads are clamped to ``[latent_log_std_min, latent_log_std_max]``.
@@ -61,6 +65,10 @@ class CVAEConfig:
     """Free nats ``lambda``: the loss's KL term is ``max(KL, lambda)`` per sample, so a sample's KL below ``lambda``
     costs nothing and the encoder is not pulled all the way onto the prior (a remedy for posterior collapse, not in
     the paper; 0 is the paper's plain KL)."""
+    prior_action_weight: float = 0.0
+    """Weight ``w`` of a second action loss, at the deployed latent: ``w · ||D(s_proprio, mu_rho) - a_T||²`` beside
+    the training path's, so the prior and the decoder are also fitted on the path deployment runs (not in the paper;
+    0 is the paper's loss)."""
     encoder_hidden_dims: tuple[int, ...] = (512, 256, 128)
     """Hidden widths of the encoder MLP (oracle observation -> residual mean and log-std), ELU after each."""
     prior_hidden_dims: tuple[int, ...] = (512, 256, 128)
@@ -149,10 +157,10 @@ class CVAE(nn.Module):
             raise ValueError(f"CVAE initialisation needs a CPU generator, got one on {generator.device}")
         if not 0 < proprio_dim <= student_obs_dim:
             raise ValueError(f"proprio_dim {proprio_dim} must be in (0, student_obs_dim = {student_obs_dim}]")
-        if (config.latent_dim < 1 or config.kl_weight < 0.0 or config.kl_free_nats < 0.0
+        if (config.latent_dim < 1 or min(config.kl_weight, config.kl_free_nats, config.prior_action_weight) < 0.0
                 or config.action_std_init <= 0.0):
-            raise ValueError("need latent_dim >= 1, kl_weight >= 0, kl_free_nats >= 0 and action_std_init > 0, "
-                             f"got {config}")
+            raise ValueError("need latent_dim >= 1, kl_weight, kl_free_nats and prior_action_weight >= 0 and "
+                             f"action_std_init > 0, got {config}")
         self.teacher_obs_dim = teacher_obs_dim
         self.student_obs_dim = student_obs_dim
         self.proprio_dim = proprio_dim
@@ -179,6 +187,11 @@ class CVAE(nn.Module):
     def kl_free_nats(self) -> float:
         """KL [nats] below which a sample's KL term costs nothing."""
         return self.config.kl_free_nats
+
+    @property
+    def prior_action_weight(self) -> float:
+        """Weight of the action loss at the deployed latent (0: the paper's loss)."""
+        return self.config.prior_action_weight
 
     def prior_distribution(self, student_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Prior mean and std, each [N, latent_dim], of normalised deployable observations [N, student_obs_dim]."""

@@ -10,18 +10,20 @@ that with teacher mixing each env, independently at each step, executes ``a_T`` 
 policy ``beta_k · pi_teacher + (1 - beta_k) · pi_student`` at every state).
 
 Per mini-batch, with ``m`` its valid samples over all processes, ``A`` the action dimensions, ``mu`` the student's
-action mean on the training path, ``beta`` the network's ``kl_weight`` and ``lambda`` its ``kl_free_nats``::
+action mean on the training path, ``mu_0`` its deployed action (:meth:`StudentNetwork.deploy`), ``beta`` the
+network's ``kl_weight``, ``lambda`` its ``kl_free_nats`` and ``w`` its ``prior_action_weight``::
 
-    L = (1 / |m|) · sum_m [ (||mu - a_T||² + beta · max(KL(encoder || prior), lambda)) / A
+    L = (1 / |m|) · sum_m [ (||mu - a_T||² + beta · max(KL(encoder || prior), lambda) + w · ||mu_0 - a_T||²) / A
                             + (1 / A) · sum_a ( (a_T - sg(mu))² / (2 sigma_a²) + log sigma_a ) ]
 
 The first term is the paper's ``L_action + beta · L_KL`` divided by ``A`` (so ``loss_action`` is the mean squared
 error per action entry and ``beta`` keeps the paper's weight relative to the squared norm; the KL is summed over the
 latent entries; with ``lambda = 0``, the default, the max is the KL itself, and the logged ``kl`` is always the
-unclamped one). The second fits the state-independent action std ``sigma`` (``network.log_std``) by maximum
-likelihood around the *detached* mean ``sg(mu)``: it moves ``sigma`` only, so every other parameter sees exactly
-the first term; ``sigma`` ends as the per-joint RMS distillation error (a diagnostic, and an exploration scale for a
-later PPO stage). The MLP student has no KL.
+unclamped one; ``w = 0``, the default, drops the deployed-path term, which is not the paper's). The second fits the
+state-independent action std ``sigma`` (``network.log_std``) by maximum likelihood around the *detached* mean
+``sg(mu)``: it moves ``sigma`` only, so every other parameter sees exactly the first term; ``sigma`` ends as the
+per-joint RMS distillation error (a diagnostic, and an exploration scale for a later PPO stage). The MLP student has
+no KL.
 
 Invalid transitions (``info["valid"]`` false for the step that followed an observation) are excluded from every
 loss, count and statistic, and from the normalisers; their stored rows are zeroed when recorded, so whatever they
@@ -374,7 +376,11 @@ class DAgger:
         mean, kl, terms = self.network.distill(teacher_obs, student_obs, generator=generator)
         action_dim = mean.shape[-1]
         kl_term = kl.clamp(min=self.network.kl_free_nats)
-        objective = ((mean - target).square().sum(-1) + self.network.kl_weight * kl_term) / action_dim
+        summed = (mean - target).square().sum(-1) + self.network.kl_weight * kl_term
+        if self.network.prior_action_weight > 0.0:
+            deployed = self.network.deploy(student_obs)
+            summed = summed + self.network.prior_action_weight * (deployed - target).square().sum(-1)
+        objective = summed / action_dim
         log_std = self.network.log_std
         std_fit = (0.5 * ((target - mean.detach()) * torch.exp(-log_std)).square() + log_std).mean(-1)
         loss = torch.where(mask, objective + std_fit, 0.0).sum() * (self.distributed.world_size / count)

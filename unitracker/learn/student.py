@@ -46,6 +46,9 @@ class StudentNetwork(Protocol):
     """Weight of the KL term of the loss (0 for students without a latent)."""
     kl_free_nats: float
     """KL [nats] below which a sample's KL term costs nothing (0: the plain KL)."""
+    prior_action_weight: float
+    """Weight of the action loss of :meth:`deploy` beside the training path's (0: none; students whose training path
+    is the deployed one need none)."""
     log_std: nn.Parameter
     """State-independent action log-std [action_dim]."""
 
@@ -100,6 +103,7 @@ class MLPStudent(nn.Module):
     training_only = ()
     kl_weight = 0.0
     kl_free_nats = 0.0
+    prior_action_weight = 0.0
 
     def __init__(self, teacher_obs_dim: int, student_obs_dim: int, action_dim: int,
                  config: MLPStudentConfig = MLPStudentConfig(), *, generator: torch.Generator,
