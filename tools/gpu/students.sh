@@ -1,15 +1,18 @@
 # Stage 2 from the shipped teacher: the CVAE and the MLP-DAgger baseline side by side on one GPU, with equal budgets
 # (ITERATIONS each, the shipped student's 200 by default; BUDGET: seconds of training each, a safety stop; NOISE: the
-# observation noise level trained with, 0 by default). Continues runs/students/<arch> when this machine has it.
+# observation noise level trained with, 0 by default; CVAE_FLAGS: more train/student.py flags for the CVAE alone, e.g.
+# "--kl-weight 0.01 --prior-action-weight 1", the deployed-path loss of docs/results, Stage 2, in runs/students/cvae+).
+# Continues runs/students/<arch> when this machine has it.
 # Back: both shipped students, their logs and tensorboard logs.
 source tools/gpu/common.sh
 BUDGET=${BUDGET:-500}
 for ARCH in cvae mlp; do
-  RUN=runs/students/$ARCH
+  RUN=runs/students/$ARCH; EXTRA=""
+  if [ $ARCH = cvae ] && [ -n "${CVAE_FLAGS:-}" ]; then RUN=runs/students/cvae+; EXTRA=$CVAE_FLAGS; fi
   FROM=$(resume_from $RUN)
   ( python train/student.py --device cuda --env-count 2048 --iterations ${ITERATIONS:-200} --arch $ARCH \
       --noise-level ${NOISE:-0} --teacher checkpoints/teacher.pt --eval-every 0 --save-every 25 \
-      --time-budget-s $BUDGET --run-dir $RUN $FROM \
+      --time-budget-s $BUDGET --run-dir $RUN $FROM $EXTRA \
       2>&1 | quiet | tail -30 > $OUT/student_$ARCH.log
     python train/ship.py $RUN/checkpoint.pt $OUT/student_$ARCH.pt --deployable --half >> $OUT/student_$ARCH.log 2>&1 ) &
 done
