@@ -105,8 +105,8 @@ def test_the_kl_gives_the_prior_mean_no_gradient():
     teacher_obs, student_obs = inputs()
     _, kl, _ = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
     kl.sum().backward()
-    for name in ("prior.mean.weight", "prior.mean.bias"):
-        assert torch.count_nonzero(getattr(cvae.prior.mean, name.split(".")[-1]).grad) == 0, name
+    for name, parameter in cvae.prior.mean.named_parameters():
+        assert torch.count_nonzero(parameter.grad) == 0, name
     assert torch.count_nonzero(cvae.prior.log_std.weight.grad) > 0
     assert torch.count_nonzero(cvae.encoder.mean.weight.grad) > 0
 
