@@ -81,7 +81,7 @@ def test_zero_residual_and_equal_stds_give_zero_kl():
     for network in (cvae.encoder, cvae.prior):
         set_head(network.log_std, -0.4)
     teacher_obs, student_obs = inputs()
-    _, kl, terms = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
+    _, kl, terms, _ = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
     assert torch.all(kl.abs() < 1e-6)
     assert torch.allclose(terms["prior_std"], torch.full_like(terms["prior_std"], math.exp(-0.4)))
 
@@ -93,7 +93,7 @@ def test_distill_kl_matches_a_hand_computation_of_the_residual_encoder():
     set_head(cvae.encoder.log_std, math.log(2.0))
     set_head(cvae.prior.log_std, 0.0)
     teacher_obs, student_obs = inputs()
-    _, kl, terms = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
+    _, kl, terms, _ = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
     expected = SMALL.latent_dim * (2.0 - math.log(2.0))
     torch.testing.assert_close(kl, torch.full_like(kl, expected), rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(terms["residual_rms"], torch.ones_like(kl))
@@ -103,7 +103,7 @@ def test_the_kl_gives_the_prior_mean_no_gradient():
     """The residual encoder's KL depends on the residual, not on the prior's mean (the module docstring)."""
     cvae = make_cvae()
     teacher_obs, student_obs = inputs()
-    _, kl, _ = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
+    _, kl, _, _ = cvae.distill(teacher_obs, student_obs, generator=torch.Generator().manual_seed(0))
     kl.sum().backward()
     for name, parameter in cvae.prior.mean.named_parameters():
         assert torch.count_nonzero(parameter.grad) == 0, name
@@ -221,7 +221,8 @@ def test_mlp_student_reads_the_whole_deployable_observation_and_has_no_latent():
     future_changed = student_obs.clone()
     future_changed[:, PROPRIO_DIM:] += 1.0
     assert not torch.allclose(mlp.deploy(student_obs), mlp.deploy(future_changed))
-    mean, kl, terms = mlp.distill(None, student_obs, generator=torch.Generator())
+    mean, kl, terms, deployed = mlp.distill(None, student_obs, generator=torch.Generator())
     assert torch.equal(mean, mlp.deploy(student_obs)) and torch.equal(kl, torch.zeros(16)) and terms == {}
+    assert deployed is None
     with pytest.raises(ValueError, match="no latent"):
         mlp.deploy(student_obs, latent_noise=torch.zeros(16, 8))

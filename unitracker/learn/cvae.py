@@ -213,7 +213,7 @@ class CVAE(nn.Module):
         return self.decoder(torch.cat([student_obs[..., :self.proprio_dim], z], dim=-1))
 
     def distill(self, teacher_obs: torch.Tensor, student_obs: torch.Tensor, *, generator: torch.Generator
-                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:
         """The training path: decoder mean at a reparameterised posterior sample, and ``KL(eps || rho)``.
 
         Args:
@@ -222,9 +222,10 @@ class CVAE(nn.Module):
             generator: Source of the latent noise (on the tensors' device).
 
         Returns:
-            ``(action_mean [N, action_dim], kl [N], terms)`` with per-sample diagnostics ``terms``, each [N]:
-            ``prior_std`` and ``posterior_std`` (means over latent entries), ``residual_rms`` (root mean square of
-            the encoder's residual).
+            ``(action_mean [N, action_dim], kl [N], terms, deployed)`` with per-sample diagnostics ``terms``, each
+            [N]: ``prior_std`` and ``posterior_std`` (means over latent entries), ``residual_rms`` (root mean square
+            of the encoder's residual); ``deployed``, where ``prior_action_weight > 0``, the decoder mean at the
+            prior mean [N, action_dim] (:meth:`deploy`'s action, from the same prior pass), else ``None``.
         """
         prior_mean, prior_std = self.prior_distribution(student_obs)
         mean, std, residual = self.posterior_distribution(teacher_obs, prior_mean)
@@ -234,7 +235,8 @@ class CVAE(nn.Module):
         with torch.no_grad():
             terms = {"prior_std": prior_std.mean(-1), "posterior_std": std.mean(-1),
                      "residual_rms": residual.square().mean(-1).sqrt()}
-        return action_mean, kl, terms
+        deployed = self.decode(student_obs, prior_mean) if self.prior_action_weight > 0.0 else None
+        return action_mean, kl, terms, deployed
 
     def rollout_action(self, teacher_obs: torch.Tensor | None, student_obs: torch.Tensor, *,
                        generator: torch.Generator) -> torch.Tensor:

@@ -373,12 +373,11 @@ class DAgger:
             teacher_obs = self.normalize(cfg.teacher_obs_key, take(f"obs/{cfg.teacher_obs_key}"))
         student_obs = self.normalize(cfg.student_obs_key, take(f"obs/{cfg.student_obs_key}"))
         target = take("teacher_actions")
-        mean, kl, terms = self.network.distill(teacher_obs, student_obs, generator=generator)
+        mean, kl, terms, deployed = self.network.distill(teacher_obs, student_obs, generator=generator)
         action_dim = mean.shape[-1]
         kl_term = kl.clamp(min=self.network.kl_free_nats)
         summed = (mean - target).square().sum(-1) + self.network.kl_weight * kl_term
-        if self.network.prior_action_weight > 0.0:
-            deployed = self.network.deploy(student_obs)
+        if deployed is not None:
             summed = summed + self.network.prior_action_weight * (deployed - target).square().sum(-1)
         objective = summed / action_dim
         log_std = self.network.log_std

@@ -53,8 +53,10 @@ class StudentNetwork(Protocol):
     """State-independent action log-std [action_dim]."""
 
     def distill(self, teacher_obs: torch.Tensor | None, student_obs: torch.Tensor, *, generator: torch.Generator
-                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
-        """Training path: ``(action_mean [N, A], kl [N], per-sample diagnostics {name: [N]})``."""
+                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], torch.Tensor | None]:
+        """Training path: ``(action_mean [N, A], kl [N], per-sample diagnostics {name: [N]}, deployed)`` with
+        ``deployed`` the :meth:`deploy` action [N, A] of the same observations where ``prior_action_weight > 0``
+        (computed with the training path's shared work), else ``None``."""
 
     def rollout_action(self, teacher_obs: torch.Tensor | None, student_obs: torch.Tensor, *,
                        generator: torch.Generator) -> torch.Tensor:
@@ -124,10 +126,10 @@ class MLPStudent(nn.Module):
         self.to(device)
 
     def distill(self, teacher_obs: torch.Tensor | None, student_obs: torch.Tensor, *, generator: torch.Generator
-                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
-        """``(mlp(student_obs) [N, A], zeros [N], {})``: no latent, no KL."""
+                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor], None]:
+        """``(mlp(student_obs) [N, A], zeros [N], {}, None)``: no latent, no KL, the training path deployed."""
         action_mean = self.mlp(student_obs)
-        return action_mean, action_mean.new_zeros(action_mean.shape[0]), {}
+        return action_mean, action_mean.new_zeros(action_mean.shape[0]), {}, None
 
     def rollout_action(self, teacher_obs: torch.Tensor | None, student_obs: torch.Tensor, *,
                        generator: torch.Generator) -> torch.Tensor:
