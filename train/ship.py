@@ -3,11 +3,14 @@
     python train/ship.py runs/teacher/checkpoint.pt checkpoints/teacher.pt
     python train/ship.py runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt checkpoints/student.pt \
         --deployable --half
+    python train/ship.py runs/student/mlp_future5_noise0/checkpoint.pt student_avg.pt \
+        --average runs/student/mlp_future5_noise0/kept/{360,380}.pt      # weights averaged (student.py --keep-every)
 
 The result loads wherever the full checkpoint does (``train/evaluate.py``, ``train/student.py --teacher``,
 ``train/export.py``) but cannot resume training: optimiser, episode buffers, generators and env state are dropped.
 With ``--deployable`` a student also drops what only training reads (the CVAE's encoder of oracle observations):
-it still evaluates, exports and adapts, but can no longer be distilled further.
+it still evaluates, exports and adapts, but can no longer be distilled further. With ``--average`` the networks are the
+mean of the source's and those checkpoints' (of the same run; the source's normalisers and config are kept).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from pathlib import Path
 
 import tyro
 
-from unitracker.learn.checkpoint import strip_checkpoint
+from unitracker.learn.checkpoint import average_checkpoints, strip_checkpoint
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,8 @@ class Args:
     """A student checkpoint: also leave out the networks deployment does not use (the CVAE's encoder)."""
     half: bool = False
     """Store the network weights as float16 (half the size; the policy acts with the rounded weights)."""
+    average: tuple[Path, ...] = ()
+    """Earlier checkpoints of the source's run to average the networks with (weight averaging)."""
 
 
 def main(args: Args) -> None:
@@ -38,7 +43,10 @@ def main(args: Args) -> None:
         from unitracker.learn.cvae import CVAE
 
         drop = CVAE.training_only
-    path = strip_checkpoint(args.source, args.target, drop_network=drop, half=args.half)
+    if args.average:
+        path = average_checkpoints([*args.average, args.source], args.target, drop_network=drop, half=args.half)
+    else:
+        path = strip_checkpoint(args.source, args.target, drop_network=drop, half=args.half)
     print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB, from {args.source.stat().st_size / 2**20:.1f} MiB)")
 
 

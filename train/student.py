@@ -31,7 +31,7 @@ import tyro
 import warp as wp
 
 from unitracker.env import TrackingEnv, student_env_config
-from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.checkpoint import keep_checkpoint, load_checkpoint, save_checkpoint
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
 from unitracker.learn.distributed import RankZeroLogger
@@ -74,6 +74,9 @@ class Args:
     """Checkpoint to continue from."""
     save_every: int = 50
     """Iterations between checkpoints."""
+    keep_every: int = 0
+    """Iterations between checkpoints kept beside the latest, as ``<run dir>/kept/<iteration>.pt`` (0: none), e.g.
+    to average their weights with ``train/ship.py --average``; a multiple of ``save_every``."""
     eval_every: int = 100
     """Iterations between evaluation sweeps (0: never)."""
     eval_clips: int = 64
@@ -115,6 +118,8 @@ def default_run_dir(args: Args) -> Path:
 
 
 def main(args: Args) -> None:
+    if args.keep_every < 0 or (args.keep_every > 0 and args.keep_every % args.save_every != 0):
+        raise ValueError(f"--keep-every {args.keep_every} is not a multiple of --save-every {args.save_every}")
     context = start_process(args.device, tf32=args.tf32)
     device = context.device
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
@@ -159,9 +164,11 @@ def main(args: Args) -> None:
 
     def save(iteration: int) -> None:
         if context.is_main:
-            save_checkpoint(run_dir / "checkpoint.pt", iteration=iteration, learner=dagger.state_dict(),
-                            layout=layout, config=run_config,
-                            extra={"env": env.state_dict(), "teacher_digest": teacher_digest})
+            path = save_checkpoint(run_dir / "checkpoint.pt", iteration=iteration, learner=dagger.state_dict(),
+                                   layout=layout, config=run_config,
+                                   extra={"env": env.state_dict(), "teacher_digest": teacher_digest})
+            if args.keep_every > 0 and iteration % args.keep_every == 0:
+                keep_checkpoint(path, iteration)
 
     evaluate = None
     if args.eval_every > 0 and context.is_main:

@@ -1,4 +1,4 @@
-"""Checkpoints: bitwise resume, layout refusal, atomic save."""
+"""Checkpoints: bitwise resume, layout refusal, atomic save, kept copies, weight averaging."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import torch
 from state_compare import assert_states_equal
 from target_env import SMALL_PPO, TargetEnv, make_learner
 from unitracker.learn import CheckpointMismatchError, load_checkpoint, save_checkpoint
+from unitracker.learn.checkpoint import average_checkpoints, keep_checkpoint, strip_checkpoint
 
 ENV_COUNT = 32
 LAYOUT = {"obs_layout": "teacher:x,error;critic:x,error,phase", "joint_order": "sha256:0123abcd"}
@@ -112,3 +113,62 @@ def test_unstorable_state_is_rejected_before_writing(tmp_path):
         save_checkpoint(tmp_path / "c.pt", iteration=0, learner={}, layout="v1",
                         extra={"sampler": {"library": object()}})
     assert not any(tmp_path.iterdir())
+
+
+def _student_like(path, iteration: int, weight: torch.Tensor, *, layout=LAYOUT, teacher: str = "abc", steps=None):
+    """A checkpoint shaped like a student's: a network, normalisers, resumable state to be dropped, a teacher digest."""
+    network = {"mlp.0.weight": weight, "mlp.0.bias": weight[:, 0] * 2.0,
+               "steps": torch.tensor([iteration if steps is None else steps])}
+    learner = {"network": network, "normalizers": {"student": {"mean_running": torch.full((3,), float(iteration))}},
+               "optimizer": {"state": {0: torch.zeros(2)}}, "update_count": iteration}
+    return save_checkpoint(path, iteration=iteration, learner=learner, layout=layout, config={"args": {"n": iteration}},
+                           extra={"env": {"sampler": np.arange(3)}, "teacher_digest": teacher})
+
+
+def test_a_kept_checkpoint_survives_the_next_save(tmp_path):
+    first = _student_like(tmp_path / "checkpoint.pt", 20, torch.ones(2, 3))
+    kept = keep_checkpoint(first, 20)
+    assert kept == tmp_path / "kept" / "20.pt"
+    _student_like(tmp_path / "checkpoint.pt", 40, torch.zeros(2, 3))
+    assert load_checkpoint(kept, layout=LAYOUT).iteration == 20
+    assert torch.equal(load_checkpoint(kept, layout=LAYOUT).learner["network"]["mlp.0.weight"], torch.ones(2, 3))
+    assert load_checkpoint(tmp_path / "checkpoint.pt", layout=LAYOUT).iteration == 40
+    assert keep_checkpoint(tmp_path / "checkpoint.pt", 40).is_file() and sorted(
+        p.name for p in (tmp_path / "kept").iterdir()) == ["20.pt", "40.pt"]
+
+
+def test_averaged_networks_are_the_mean_and_the_rest_is_the_last_checkpoints(tmp_path):
+    weights = [torch.randn(2, 3, generator=torch.Generator().manual_seed(seed)) for seed in range(3)]
+    paths = [_student_like(tmp_path / f"{it}.pt", it, w, steps=7) for it, w in zip((20, 40, 60), weights)]
+    averaged = load_checkpoint(average_checkpoints(paths, tmp_path / "avg.pt"), layout=LAYOUT)
+    network = averaged.learner["network"]
+    assert torch.allclose(network["mlp.0.weight"], sum(weights) / 3, atol=1e-7, rtol=0)
+    assert torch.allclose(network["mlp.0.bias"], sum(w[:, 0] * 2.0 for w in weights) / 3, atol=1e-7, rtol=0)
+    assert network["mlp.0.weight"].dtype == torch.float32 and torch.equal(network["steps"], torch.tensor([7]))
+    assert averaged.iteration == 60 and averaged.config == {"args": {"n": 60}}
+    assert torch.equal(averaged.learner["normalizers"]["student"]["mean_running"], torch.full((3,), 60.0))
+    assert averaged.learner.keys() == {"network", "normalizers"}
+    assert averaged.extra == {"teacher_digest": "abc", "averaged_iterations": [20, 40, 60]}
+    # One checkpoint averages to itself, bit for bit, and to what stripping it gives.
+    alone = load_checkpoint(average_checkpoints(paths[-1:], tmp_path / "alone.pt"), layout=LAYOUT).learner
+    stripped = load_checkpoint(strip_checkpoint(paths[-1], tmp_path / "strip.pt"), layout=LAYOUT).learner
+    assert_states_equal(alone, stripped, "learner")
+    assert torch.equal(alone["network"]["mlp.0.weight"], weights[-1])
+    half = load_checkpoint(average_checkpoints(paths, tmp_path / "half.pt", half=True), layout=LAYOUT)
+    assert half.learner["network"]["mlp.0.weight"].dtype == torch.float16
+
+
+def test_averaging_refuses_checkpoints_of_different_runs_or_networks(tmp_path):
+    base = _student_like(tmp_path / "a.pt", 20, torch.ones(2, 3))
+    cases = {
+        "layout": _student_like(tmp_path / "b.pt", 40, torch.ones(2, 3), layout={**LAYOUT, "joint_order": "x"}),
+        "teacher": _student_like(tmp_path / "c.pt", 40, torch.ones(2, 3), teacher="other"),
+        "mlp.0.weight": _student_like(tmp_path / "d.pt", 40, torch.ones(3, 3)),
+        "steps": _student_like(tmp_path / "e.pt", 40, torch.ones(2, 3), steps=99),
+    }
+    for match, other in cases.items():
+        with pytest.raises(ValueError, match=match):
+            average_checkpoints([base, other], tmp_path / "out.pt")
+    with pytest.raises(ValueError, match="at least one"):
+        average_checkpoints([], tmp_path / "out.pt")
+    assert not (tmp_path / "out.pt").exists()

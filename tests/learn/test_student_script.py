@@ -61,7 +61,7 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     layout = {"layout": "unused"}  # the student's layout is checked below through the script's own resume
 
     first = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "2",
-                       "--eval-every", "2")
+                       "--eval-every", "2", "--keep-every", "1")
     lines = [json.loads(line) for line in first.stdout.splitlines() if line.startswith("{")]
     evaluation = next(line for line in lines if "eval/success_rate" in line)
     assert evaluation["iteration"] == 2
@@ -102,6 +102,18 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     halved = strip_checkpoint(checkpoint_path, tmp_path / "half.pt", drop_network=CVAE.training_only, half=True)
     assert halved.stat().st_size < 0.6 * shipped.stat().st_size
     assert torch.allclose(load_student(halved, obs_layout, "cpu")(student_obs), action, atol=1e-2)
+    # Weight averaging of the kept checkpoints (train/ship.py --average): a deployable student between the two.
+    assert sorted(p.name for p in (run_dir / "kept").iterdir()) == ["1.pt", "2.pt"]
+    averaged = subprocess.run([sys.executable, str(REPO / "train" / "ship.py"), str(checkpoint_path),
+                               str(tmp_path / "avg.pt"), "--deployable", "--average", str(run_dir / "kept" / "1.pt")],
+                              capture_output=True, text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+                              timeout=300)
+    assert averaged.returncode == 0, averaged.stderr[-4000:]
+    first_weights = torch.load(run_dir / "kept" / "1.pt", weights_only=True)["learner"]["network"]
+    averaged_weights = torch.load(tmp_path / "avg.pt", weights_only=True)["learner"]["network"]
+    name = "decoder.0.weight"
+    assert torch.allclose(averaged_weights[name], (first_weights[name] + network_after_two[name]) / 2, atol=1e-7)
+    assert torch.isfinite(load_student(tmp_path / "avg.pt", obs_layout, "cpu")(student_obs)).all()
     broken = torch.load(shipped, weights_only=True)
     del broken["learner"]["network"]["decoder.0.weight"]
     torch.save(broken, tmp_path / "broken.pt")

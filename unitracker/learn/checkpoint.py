@@ -28,6 +28,7 @@ import enum
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -36,8 +37,8 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointMismatchError", "layout_digest",
-           "load_checkpoint", "save_checkpoint", "strip_checkpoint"]
+__all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointMismatchError", "average_checkpoints",
+           "keep_checkpoint", "layout_digest", "load_checkpoint", "save_checkpoint", "strip_checkpoint"]
 
 _FORMAT = 1
 _NUMPY_TAG = "__numpy__"
@@ -155,8 +156,27 @@ def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_r
 INFERENCE_LEARNER = ("actor_critic", "network", "normalizers")
 """Learner entries a policy needs to act: the networks (PPO's ``actor_critic``, DAgger's ``network``) and the
 observation normalisers."""
-INFERENCE_EXTRA = ("student", "teacher_digest")
-"""Extra entries a policy needs to act or be identified: an adapted policy's frozen student, a student's teacher."""
+INFERENCE_EXTRA = ("student", "teacher_digest", "averaged_iterations")
+"""Extra entries a policy needs to act or be identified: an adapted policy's frozen student, a student's teacher, the
+iterations an averaged policy's weights come from."""
+_NETWORKS = ("actor_critic", "network")
+
+
+def keep_checkpoint(path: str | os.PathLike, iteration: int) -> Path:
+    """Keep the checkpoint of ``iteration`` at ``path`` as ``<its directory>/kept/<iteration>.pt`` beside the latest.
+
+    A hard link where the file system allows it (no copy; the next :func:`save_checkpoint` replaces ``path`` with a new
+    file and leaves the kept one alone), else a copy. Returns the kept file's path.
+    """
+    path = Path(path)
+    kept = path.parent / "kept" / f"{iteration}.pt"
+    kept.parent.mkdir(exist_ok=True)
+    kept.unlink(missing_ok=True)
+    try:
+        os.link(path, kept)
+    except OSError:
+        shutil.copyfile(path, kept)
+    return kept
 
 
 def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
@@ -177,14 +197,74 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
         ValueError: if ``source`` is not a checkpoint of this format, or holds no networks.
     """
     source = Path(source)
+    return _write_inference(_read(source), source, target, drop_network, half)
+
+
+def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathLike, *,
+                        drop_network: tuple[str, ...] = (), half: bool = False) -> Path:
+    """Write a stripped checkpoint (as :func:`strip_checkpoint`) whose networks are the mean of several checkpoints'.
+
+    Weight averaging over checkpoints of one run some iterations apart, as in stochastic weight averaging: late in
+    training, single checkpoints a few iterations apart can differ by several clips of success while the loss barely
+    moves, and their mean is a point between them that is often better than each (measured in
+    ``docs/results/README.md``). Every floating-point network weight is averaged (in float64, then cast back; one
+    source comes back unchanged); the normalisers, iteration, config and extra come from the last source, and
+    ``extra["averaged_iterations"]`` lists the sources' iterations.
+
+    Raises:
+        ValueError: if no source is given, a source is not a checkpoint, or the sources' networks differ in names,
+            shapes or non-float entries, or their frozen student or teacher differ.
+        CheckpointMismatchError: if the sources were written for different layouts.
+    """
+    sources = [Path(source) for source in sources]
+    if not sources:
+        raise ValueError("average_checkpoints needs at least one checkpoint")
+    states = [_read(source) for source in sources]
+    last = states[-1]
+    for source, state in zip(sources[:-1], states[:-1]):
+        if state["layout_digest"] != last["layout_digest"]:
+            raise CheckpointMismatchError(f"{source} and {sources[-1]} were written for different layouts")
+        for key in ("student", "teacher_digest"):
+            if not _same(state["extra"].get(key), last["extra"].get(key)):
+                raise ValueError(f"{source} and {sources[-1]} differ in extra[{key!r}]: not checkpoints of one run")
+    learner = dict(last["learner"])
+    for key in _NETWORKS:
+        if key not in learner:
+            continue
+        networks = [state["learner"].get(key) or {} for state in states]
+        averaged = {}
+        for name, value in learner[key].items():
+            if any(name not in network or network[name].shape != value.shape for network in networks):
+                raise ValueError(f"the checkpoints' {key} differ at {name!r}: not one architecture")
+            if value.is_floating_point():
+                mean = sum(network[name].double() for network in networks) / len(networks)
+                averaged[name] = mean.to(value.dtype)
+            elif all(torch.equal(network[name], value) for network in networks):
+                averaged[name] = value
+            else:
+                raise ValueError(f"the checkpoints' {key} differ in the non-float entry {name!r}")
+        if any(network.keys() != averaged.keys() for network in networks):
+            raise ValueError(f"the checkpoints' {key} hold different entries: not one architecture")
+        learner[key] = averaged
+    state = dict(last, learner=learner,
+                 extra=dict(last["extra"], averaged_iterations=[int(state["iteration"]) for state in states]))
+    return _write_inference(state, sources[-1], target, drop_network, half)
+
+
+def _read(source: Path) -> dict[str, Any]:
     state = torch.load(source, map_location="cpu", weights_only=True)
     if not isinstance(state, dict) or state.get("format") != _FORMAT:
         raise ValueError(f"{source} is not a unitracker checkpoint of format {_FORMAT}")
+    return state
+
+
+def _write_inference(state: dict[str, Any], source: Path, target: str | os.PathLike,
+                     drop_network: tuple[str, ...], half: bool) -> Path:
     learner = {key: value for key, value in state["learner"].items() if key in INFERENCE_LEARNER}
     if drop_network and "network" in learner:
         learner["network"] = {k: v for k, v in learner["network"].items() if not k.startswith(drop_network)}
     if half:
-        for key in ("actor_critic", "network"):
+        for key in _NETWORKS:
             if key in learner:
                 learner[key] = {k: v.half() if v.is_floating_point() else v for k, v in learner[key].items()}
     if not learner.keys() - {"normalizers"}:
@@ -192,6 +272,17 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
     return save_checkpoint(target, iteration=state["iteration"], learner=learner,
                            layout=state["layout"], config=_decode(state["config"]),
                            extra={k: v for k, v in _decode(state["extra"]).items() if k in INFERENCE_EXTRA})
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal plain data, tensors compared by value."""
+    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
+        return isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
 
 
 def _layout_dict(layout: Layout) -> dict[str, str]:
