@@ -115,14 +115,17 @@ def test_unstorable_state_is_rejected_before_writing(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-def _student_like(path, iteration: int, weight: torch.Tensor, *, layout=LAYOUT, teacher: str = "abc", steps=None):
-    """A checkpoint shaped like a student's: a network, normalisers, resumable state to be dropped, a teacher digest."""
+def _student_like(path, iteration: int, weight: torch.Tensor, *, layout=LAYOUT, teacher: str = "abc", steps=None,
+                  student: dict | None = None):
+    """A checkpoint shaped like a student's: a network, normalisers, resumable state to be dropped, a teacher digest
+    (and, as an adapted policy's, a frozen student's record)."""
     network = {"mlp.0.weight": weight, "mlp.0.bias": weight[:, 0] * 2.0,
                "steps": torch.tensor([iteration if steps is None else steps])}
     learner = {"network": network, "normalizers": {"student": {"mean_running": torch.full((3,), float(iteration))}},
                "optimizer": {"state": {0: torch.zeros(2)}}, "update_count": iteration}
     return save_checkpoint(path, iteration=iteration, learner=learner, layout=layout, config={"args": {"n": iteration}},
-                           extra={"env": {"sampler": np.arange(3)}, "teacher_digest": teacher})
+                           extra={"env": {"sampler": np.arange(3)}, "teacher_digest": teacher,
+                                  **({} if student is None else {"student": student})})
 
 
 def test_a_kept_checkpoint_survives_the_next_save(tmp_path):
@@ -165,6 +168,7 @@ def test_averaging_refuses_checkpoints_of_different_runs_or_networks(tmp_path):
         "teacher": _student_like(tmp_path / "c.pt", 40, torch.ones(2, 3), teacher="other"),
         "mlp.0.weight": _student_like(tmp_path / "d.pt", 40, torch.ones(3, 3)),
         "steps": _student_like(tmp_path / "e.pt", 40, torch.ones(2, 3), steps=99),
+        "frozen students": _student_like(tmp_path / "f.pt", 40, torch.ones(2, 3), student={"digest": "s2"}),
     }
     for match, other in cases.items():
         with pytest.raises(ValueError, match=match):
@@ -172,3 +176,8 @@ def test_averaging_refuses_checkpoints_of_different_runs_or_networks(tmp_path):
     with pytest.raises(ValueError, match="at least one"):
         average_checkpoints([], tmp_path / "out.pt")
     assert not (tmp_path / "out.pt").exists()
+    # A frozen student is told by its digest, not by where it was loaded from.
+    one = _student_like(tmp_path / "g.pt", 20, torch.ones(2, 3), steps=7, student={"digest": "s1", "source": "a/s.pt"})
+    two = _student_like(tmp_path / "h.pt", 40, torch.ones(2, 3), steps=7, student={"digest": "s1", "source": "b/s.pt"})
+    assert load_checkpoint(average_checkpoints([one, two], tmp_path / "ok.pt"), layout=LAYOUT).extra["student"] == {
+        "digest": "s1", "source": "b/s.pt"}

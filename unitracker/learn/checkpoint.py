@@ -224,17 +224,19 @@ def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathL
     for source, state in zip(sources[:-1], states[:-1]):
         if state["layout_digest"] != last["layout_digest"]:
             raise CheckpointMismatchError(f"{source} and {sources[-1]} were written for different layouts")
-        for key in ("student", "teacher_digest"):
-            if not _same(state["extra"].get(key), last["extra"].get(key)):
-                raise ValueError(f"{source} and {sources[-1]} differ in extra[{key!r}]: not checkpoints of one run")
+        if _frozen(state) != _frozen(last):
+            raise ValueError(f"{source} and {sources[-1]} come from different teachers or frozen students: not "
+                             "checkpoints of one run")
     learner = dict(last["learner"])
     for key in _NETWORKS:
         if key not in learner:
             continue
         networks = [state["learner"].get(key) or {} for state in states]
+        if any(network.keys() != learner[key].keys() for network in networks):
+            raise ValueError(f"the checkpoints' {key} hold different entries: not one architecture")
         averaged = {}
         for name, value in learner[key].items():
-            if any(name not in network or network[name].shape != value.shape for network in networks):
+            if any(network[name].shape != value.shape for network in networks):
                 raise ValueError(f"the checkpoints' {key} differ at {name!r}: not one architecture")
             if value.is_floating_point():
                 mean = sum(network[name].double() for network in networks) / len(networks)
@@ -243,8 +245,6 @@ def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathL
                 averaged[name] = value
             else:
                 raise ValueError(f"the checkpoints' {key} differ in the non-float entry {name!r}")
-        if any(network.keys() != averaged.keys() for network in networks):
-            raise ValueError(f"the checkpoints' {key} hold different entries: not one architecture")
         learner[key] = averaged
     state = dict(last, learner=learner,
                  extra=dict(last["extra"], averaged_iterations=[int(state["iteration"]) for state in states]))
@@ -274,15 +274,10 @@ def _write_inference(state: dict[str, Any], source: Path, target: str | os.PathL
                            extra={k: v for k, v in _decode(state["extra"]).items() if k in INFERENCE_EXTRA})
 
 
-def _same(a: Any, b: Any) -> bool:
-    """Equal plain data, tensors compared by value."""
-    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
-        return isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    return a == b
+def _frozen(state: dict[str, Any]) -> tuple[Any, Any]:
+    """What a checkpoint's policy was trained from: its teacher's digest and its frozen student's digest (or None)."""
+    student = state["extra"].get("student")
+    return state["extra"].get("teacher_digest"), None if student is None else student["digest"]
 
 
 def _layout_dict(layout: Layout) -> dict[str, str]:
