@@ -5,12 +5,14 @@
         --deployable --half
     python train/ship.py runs/student/mlp_future5_noise0/checkpoint.pt student_avg.pt \
         --average runs/student/mlp_future5_noise0/kept/{360,380}.pt      # weights averaged (student.py --keep-every)
+    python train/ship.py runs/student/mlp_future5_noise0/checkpoint.pt student_ema.pt --ema   # --dagger.ema-decay
 
 The result loads wherever the full checkpoint does (``train/evaluate.py``, ``train/student.py --teacher``,
 ``train/export.py``) but cannot resume training: optimiser, episode buffers, generators and env state are dropped.
 With ``--deployable`` a student also drops what only training reads (the CVAE's encoder of oracle observations):
 it still evaluates, exports and adapts, but can no longer be distilled further. With ``--average`` the networks are the
-mean of the source's and those checkpoints' (of the same run; the source's normalisers and config are kept).
+mean of the source's and those checkpoints' (of the same run; the source's normalisers and config are kept). With
+``--ema`` a student's network is the moving average of its weights that training kept (``--dagger.ema-decay``).
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ class Args:
     """Store the network weights as float16 (half the size; the policy acts with the rounded weights)."""
     average: tuple[Path, ...] = ()
     """Earlier checkpoints of the source's run to average the networks with (weight averaging)."""
+    ema: bool = False
+    """Ship a student's moving average of its weights (kept in training with ``--dagger.ema-decay``) as its network."""
 
 
 def main(args: Args) -> None:
@@ -43,10 +47,12 @@ def main(args: Args) -> None:
         from unitracker.learn.cvae import CVAE
 
         drop = CVAE.training_only
+    if args.average and args.ema:
+        raise ValueError("--average and --ema are two kinds of weight averaging: choose one")
     if args.average:
         path = average_checkpoints([*args.average, args.source], args.target, drop_network=drop, half=args.half)
     else:
-        path = strip_checkpoint(args.source, args.target, drop_network=drop, half=args.half)
+        path = strip_checkpoint(args.source, args.target, drop_network=drop, half=args.half, ema=args.ema)
     print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB, from {args.source.stat().st_size / 2**20:.1f} MiB)")
 
 

@@ -11,7 +11,8 @@ The paper's stage-2 setup: the teacher's env plus dynamics randomisation (PD gai
 action delay) and the chosen observation noise level; the student acts, the frozen teacher (``PPO.act_inference`` on
 the oracle observation, through the teacher's normaliser) labels every visited state. The periodic evaluation sweeps
 the deployed student (prior mean, deployable observation only) over train clips spread across the families, at the
-training noise level; the teacher's own score on the same sweep is logged once as ``eval_teacher/*``. Checkpoints
+training noise level; the teacher's own score on the same sweep is logged once as ``eval_teacher/*``, and with
+``--dagger.ema-decay`` the moving average of the student's weights as ``eval_ema/*``. Checkpoints
 are atomic and hold the student, optimiser, normalisers, generator, env state (sampler included), RNG, iteration,
 config and the teacher's digest (a resume with another teacher is refused). ``--time-budget-s`` stops a run cleanly.
 """
@@ -199,6 +200,9 @@ def main(args: Args) -> None:
         scalars |= perf_scalars(samples, t0, t1, t2)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", dagger.act_inference)
+            if dagger.ema is not None:
+                ema_student = dagger.ema_deployed()
+                scalars |= evaluate("eval_ema", lambda obs: ema_student(obs[args.dagger.student_obs_key]))
             if not teacher_scored:
                 scalars |= evaluate("eval_teacher", teacher.act_inference)
                 teacher_scored = True

@@ -68,7 +68,7 @@ def iterate(learner: DAgger, env, obs, iterations: int):
 
 
 def test_resume_continues_bitwise_identically():
-    config = dataclasses.replace(TOY_DAGGER, teacher_mix_start=0.5, teacher_mix_decay=0.8)
+    config = dataclasses.replace(TOY_DAGGER, teacher_mix_start=0.5, teacher_mix_decay=0.8, ema_decay=0.7)
     learner_a = DAgger(toy_cvae(), toy_teacher(), TOY_ENVS, config, device="cpu")
     env_a = StudentTargetEnv(TOY_ENVS, seed=5)
     _, stats_a = iterate(learner_a, env_a, env_a.reset(), 5)
@@ -85,6 +85,59 @@ def test_resume_continues_bitwise_identically():
     _, stats_c = iterate(learner_c, env_c, env_c.reset(), 2)
     assert_states_equal(learner_a.state_dict(), learner_c.state_dict())
     assert_states_equal(stats_a[3:], stats_c)
+
+
+def test_the_moving_average_is_the_mean_of_the_first_iterates_then_exponential_and_never_acts():
+    """Decay 0.5 (a window of 2): ema_1 = w_1, ema_2 = (w_1 + w_2) / 2, ema_k = (ema_{k-1} + w_k) / 2 after; the
+    training run is bitwise the one without an average; a resume from a state without one starts it over."""
+    runs = {}
+    for decay in (0.0, 0.5):
+        learner = DAgger(toy_cvae(), toy_teacher(), TOY_ENVS, dataclasses.replace(TOY_DAGGER, ema_decay=decay),
+                         device="cpu")
+        env = StudentTargetEnv(TOY_ENVS, seed=2)
+        obs, weights, averages = env.reset(), [], []
+        for _ in range(4):
+            obs, _ = iterate(learner, env, obs, 1)
+            weights.append(copy.deepcopy(learner.network.state_dict()))
+            averages.append(None if learner.ema is None else copy.deepcopy(learner.ema))
+        runs[decay] = learner, weights, averages
+    plain, averaged = runs[0.0], runs[0.5]
+    assert plain[0].ema is None and "ema" not in plain[0].state_dict()
+    assert_states_equal(plain[1], averaged[1])  # the average never acts
+    weights, averages = averaged[1], averaged[2]
+    expected = weights[0]
+    for k, (weight, average) in enumerate(zip(weights, averages)):
+        if k > 0:
+            expected = {name: (expected[name] + weight[name]) / 2 for name in weight}
+        for name in weight:
+            torch.testing.assert_close(average[name], expected[name], rtol=0, atol=1e-6)
+    assert not torch.equal(averages[-1]["decoder.0.weight"], weights[-1]["decoder.0.weight"])
+    state = averaged[0].state_dict()["ema"]
+    assert state["count"] == 4 and state["decay"] == 0.5
+
+    # The deployed average: the average's weights and the learner's normaliser; the learner's network is untouched.
+    learner = averaged[0]
+    student_obs = torch.randn(5, TOY_STUDENT_DIM, generator=torch.Generator().manual_seed(1))
+    ema_student = learner.ema_deployed()
+    assert ema_student.normalizer is learner.normalizers["student"]
+    reference = copy.deepcopy(learner.network)
+    reference.load_state_dict(averages[-1])
+    assert torch.equal(ema_student(student_obs), reference.deploy(learner.normalize("student", student_obs)))
+    assert_states_equal(learner.network.state_dict(), weights[-1])
+    with pytest.raises(RuntimeError, match="no moving average"):
+        plain[0].ema_deployed()
+
+    # Switched on at a resume: it starts from the resumed weights.
+    resumed = DAgger(toy_cvae(seed=3), toy_teacher(), TOY_ENVS, dataclasses.replace(TOY_DAGGER, ema_decay=0.5),
+                     device="cpu")
+    resumed.load_state_dict(plain[0].state_dict())
+    assert resumed.ema_count == 0
+    env = StudentTargetEnv(TOY_ENVS, seed=2)
+    iterate(resumed, env, env.reset(), 1)
+    assert resumed.ema_count == 1
+    assert_states_equal(resumed.ema, resumed.network.state_dict())
+    with pytest.raises(ValueError, match="ema_decay"):
+        DAgger(toy_mlp(), toy_teacher(), TOY_ENVS, dataclasses.replace(TOY_DAGGER, ema_decay=1.0), device="cpu")
 
 
 def test_invalid_samples_do_not_affect_the_update():

@@ -61,11 +61,12 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     layout = {"layout": "unused"}  # the student's layout is checked below through the script's own resume
 
     first = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "2",
-                       "--eval-every", "2", "--keep-every", "1")
+                       "--eval-every", "2", "--keep-every", "1", "--dagger.ema-decay", "0.5")
     lines = [json.loads(line) for line in first.stdout.splitlines() if line.startswith("{")]
     evaluation = next(line for line in lines if "eval/success_rate" in line)
     assert evaluation["iteration"] == 2
     assert 0.0 <= evaluation["eval/success_rate"] <= 1.0 and 0.0 <= evaluation["eval_teacher/success_rate"] <= 1.0
+    assert 0.0 <= evaluation["eval_ema/success_rate"] <= 1.0
     assert lines[-1]["iteration"] == 2 and lines[-1]["loss_action"] >= 0.0
     config = json.loads((run_dir / "config.json").read_text())
     assert config["args"]["arch"] == "cvae" and config["args"]["cvae"]["latent_dim"] == 8
@@ -114,6 +115,18 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     name = "decoder.0.weight"
     assert torch.allclose(averaged_weights[name], (first_weights[name] + network_after_two[name]) / 2, atol=1e-7)
     assert torch.isfinite(load_student(tmp_path / "avg.pt", obs_layout, "cpu")(student_obs)).all()
+    # The moving average training kept (train/ship.py --ema): the mean of the two iterates at decay 0.5.
+    ema_shipped = subprocess.run([sys.executable, str(REPO / "train" / "ship.py"), str(checkpoint_path),
+                                  str(tmp_path / "ema.pt"), "--deployable", "--ema"], capture_output=True, text=True,
+                                 cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    assert ema_shipped.returncode == 0, ema_shipped.stderr[-4000:]
+    ema = torch.load(tmp_path / "ema.pt", weights_only=True)
+    assert ema["extra"]["ema"] == {"decay": 0.5, "count": 2}
+    assert torch.allclose(ema["learner"]["network"][name], averaged_weights[name], atol=1e-6)
+    assert not any(k.startswith("encoder.") for k in ema["learner"]["network"])
+    assert torch.isfinite(load_student(tmp_path / "ema.pt", obs_layout, "cpu")(student_obs)).all()
+    with pytest.raises(ValueError, match="no moving average"):
+        strip_checkpoint(shipped, tmp_path / "none.pt", ema=True)
     broken = torch.load(shipped, weights_only=True)
     del broken["learner"]["network"]["decoder.0.weight"]
     torch.save(broken, tmp_path / "broken.pt")

@@ -156,9 +156,10 @@ def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_r
 INFERENCE_LEARNER = ("actor_critic", "network", "normalizers")
 """Learner entries a policy needs to act: the networks (PPO's ``actor_critic``, DAgger's ``network``) and the
 observation normalisers."""
-INFERENCE_EXTRA = ("student", "teacher_digest", "averaged_iterations")
+INFERENCE_EXTRA = ("student", "teacher_digest", "averaged_iterations", "ema")
 """Extra entries a policy needs to act or be identified: an adapted policy's frozen student, a student's teacher, the
-iterations an averaged policy's weights come from."""
+iterations an averaged policy's weights come from, the decay and length of a moving average shipped instead of the
+weights."""
 _NETWORKS = ("actor_critic", "network")
 
 
@@ -180,7 +181,7 @@ def keep_checkpoint(path: str | os.PathLike, iteration: int) -> Path:
 
 
 def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
-                     drop_network: tuple[str, ...] = (), half: bool = False) -> Path:
+                     drop_network: tuple[str, ...] = (), half: bool = False, ema: bool = False) -> Path:
     """Write a copy of a checkpoint that holds only what its policy needs to act, to ship or to commit.
 
     The optimiser moments, episode buffers, generators and env state go (a stripped checkpoint is not resumable);
@@ -192,12 +193,22 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
         half: Store the networks' floating-point weights as float16 (half the file; ``load_state_dict`` casts them
             back to the module's float32, so the policy acts with weights rounded to 11 significant bits). The
             normalisers keep their precision.
+        ema: Ship the moving average of a student's weights (``DAggerConfig.ema_decay``) as its network, with
+            ``extra["ema"]`` holding its decay and the updates averaged.
 
     Raises:
-        ValueError: if ``source`` is not a checkpoint of this format, or holds no networks.
+        ValueError: if ``source`` is not a checkpoint of this format, or holds no networks, or (with ``ema``) no
+            moving average.
     """
     source = Path(source)
-    return _write_inference(_read(source), source, target, drop_network, half)
+    state = _read(source)
+    if ema:
+        average = state["learner"].get("ema")
+        if average is None:
+            raise ValueError(f"{source} keeps no moving average of its weights (train with --dagger.ema-decay)")
+        state = dict(state, learner=dict(state["learner"], network=average["weights"]),
+                     extra=dict(state["extra"], ema={"decay": average["decay"], "count": average["count"]}))
+    return _write_inference(state, source, target, drop_network, half)
 
 
 def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathLike, *,

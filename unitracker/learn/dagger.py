@@ -36,6 +36,7 @@ are averaged and every count, statistic and normaliser batch is summed over them
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -84,6 +85,11 @@ class DAggerConfig:
     """Observation key of the deployable observation."""
     seed: int = 0
     """Seed of the learner's generator (mixing draws, latent noise, mini-batch order); rank ``r`` uses ``seed + r``."""
+    ema_decay: float = 0.0
+    """Decay per iteration of an exponential moving average of the network's weights kept beside them (0: none).
+    After each update the average moves towards the weights by ``max(1 - ema_decay, 1 / n)``, ``n`` the updates
+    averaged so far: the plain mean of the first ``1 / (1 - ema_decay)`` iterates, exponential after that. It never
+    acts in training; ``DAgger.ema_deployed`` and ``train/ship.py --ema`` deploy it."""
 
 
 class DistillationStorage:
@@ -170,6 +176,10 @@ class DAgger:
         optimizer: Adam over the parameters of ``network``.
         generator: The learner's generator on ``device``.
         update_count: Calls of :meth:`update` so far (the iteration ``k`` of the mixing schedule).
+        ema: With ``ema_decay`` set, the moving average of ``network.state_dict()`` (non-float entries copied), else
+            ``None``.
+        ema_count: Updates averaged into :attr:`ema` (fewer than :attr:`update_count` when it was switched on at a
+            resume).
     """
 
     def __init__(self, network: nn.Module, teacher: Teacher, env_count: int, config: DAggerConfig = DAggerConfig(),
@@ -181,6 +191,8 @@ class DAgger:
                              f"{sample_count} samples ({config.steps_per_env} steps x {env_count} envs)")
         if not 0.0 <= config.teacher_mix_start <= 1.0:
             raise ValueError(f"teacher_mix_start must be a probability, got {config.teacher_mix_start}")
+        if not 0.0 <= config.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must lie in [0, 1), got {config.ema_decay}")
         self.network = network
         self.teacher = teacher
         self.config = config
@@ -201,6 +213,10 @@ class DAgger:
         self.optimizer = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
         self.generator = torch.Generator(device=self.device).manual_seed(distributed.seed(config.seed))
         self.update_count = 0
+        self.ema = None
+        if config.ema_decay > 0.0:
+            self.ema = {name: value.detach().clone() for name, value in network.state_dict().items()}
+        self.ema_count = 0
         self._step_sums = torch.zeros(len(_STEP_NAMES), dtype=torch.float64, device=self.device)
         self._episode_return = torch.zeros(env_count, dtype=torch.float64, device=self.device)
         self._episode_length = torch.zeros(env_count, dtype=torch.float64, device=self.device)
@@ -245,8 +261,20 @@ class DAgger:
 
     def deployed(self) -> DeployableStudent:
         """The deployable student (normaliser + network), sharing this learner's modules."""
+        return DeployableStudent(self.network, self._student_normalizer())
+
+    def ema_deployed(self) -> DeployableStudent:
+        """The deployable student with the moving average's weights: a copy of the network (frozen at the call) and
+        this learner's normaliser (shared)."""
+        if self.ema is None:
+            raise RuntimeError("this learner keeps no moving average (DAggerConfig.ema_decay is 0)")
+        network = copy.deepcopy(self.network)
+        network.load_state_dict(self.ema)
+        return DeployableStudent(network, self._student_normalizer())
+
+    def _student_normalizer(self) -> ObsNormalizer | None:
         key = self.config.student_obs_key
-        return DeployableStudent(self.network, self.normalizers[key] if key in self.normalizers else None)
+        return self.normalizers[key] if key in self.normalizers else None
 
     @torch.no_grad()
     def process_env_step(self, reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
@@ -327,7 +355,20 @@ class DAgger:
                 self.optimizer.step()
                 sums = mini_sums if sums is None else sums + mini_sums
         self.update_count += 1
+        if self.ema is not None:
+            self._update_ema()
         return self._statistics(sums, counts, grad_norm_sum, batch, (*_BASE_STAT_NAMES, *term_names), teacher_mix)
+
+    @torch.no_grad()
+    def _update_ema(self) -> None:
+        self.ema_count += 1
+        rate = max(1.0 - self.config.ema_decay, 1.0 / self.ema_count)
+        for name, value in self.network.state_dict().items():
+            average = self.ema[name]
+            if average.is_floating_point() and rate < 1.0:
+                average.lerp_(value, rate)
+            else:
+                average.copy_(value)
 
     @torch.no_grad()
     def evaluate(self, batch: Mapping[str, torch.Tensor], *, seed: int = 0) -> dict[str, float]:
@@ -422,8 +463,9 @@ class DAgger:
     # Checkpoint state ------------------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue bitwise: network, optimiser, normalisers, generator, schedule, episodes."""
-        return {
+        """Everything needed to continue bitwise: network, optimiser, normalisers, generator, schedule, episodes, and
+        the moving average if one is kept (``ema``: ``weights``, ``count``, ``decay``)."""
+        state = {
             "network": self.network.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "normalizers": self.normalizers.state_dict(),
@@ -433,9 +475,15 @@ class DAgger:
             "episode_return": self._episode_return.clone(),
             "episode_length": self._episode_length.clone(),
         }
+        if self.ema is not None:
+            state["ema"] = {"weights": {name: value.clone() for name, value in self.ema.items()},
+                            "count": self.ema_count, "decay": self.config.ema_decay}
+        return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore a :meth:`state_dict` (tensors are moved to this learner's device)."""
+        """Restore a :meth:`state_dict` (tensors are moved to this learner's device). A moving average in ``state``
+        is restored if this learner keeps one (whatever its decay, which is this learner's); one this learner keeps
+        and ``state`` lacks starts over from the loaded weights at the next update."""
         self.network.load_state_dict(state["network"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.normalizers.load_state_dict(state["normalizers"])
@@ -444,3 +492,8 @@ class DAgger:
         self._step_sums.copy_(state["step_sums"])
         self._episode_return.copy_(state["episode_return"])
         self._episode_length.copy_(state["episode_length"])
+        if self.ema is not None:
+            saved = state.get("ema")
+            for name, value in (saved["weights"] if saved else self.network.state_dict()).items():
+                self.ema[name].copy_(value)
+            self.ema_count = int(saved["count"]) if saved else 0
