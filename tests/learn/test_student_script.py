@@ -48,11 +48,16 @@ def write_random_teacher(teacher_module, path: Path) -> Path:
                            layout=teacher_layout(layout), config={"args": plain(args)})
 
 
-def run_script(*flags: str) -> subprocess.CompletedProcess:
-    result = subprocess.run([sys.executable, str(REPO / "train" / "student.py"), *flags], capture_output=True,
+def run_train(script: str, *flags: str) -> subprocess.CompletedProcess:
+    """Run ``train/<script>`` with ``flags`` in a fresh interpreter; it must succeed."""
+    result = subprocess.run([sys.executable, str(REPO / "train" / script), *flags], capture_output=True,
                             text=True, check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
     assert result.returncode == 0, result.stderr[-4000:]
     return result
+
+
+def run_script(*flags: str) -> subprocess.CompletedProcess:
+    return run_train("student.py", *flags)
 
 
 def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
@@ -105,21 +110,15 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert torch.allclose(load_student(halved, obs_layout, "cpu")(student_obs), action, atol=1e-2)
     # Weight averaging of the kept checkpoints (train/ship.py --average): a deployable student between the two.
     assert sorted(p.name for p in (run_dir / "kept").iterdir()) == ["1.pt", "2.pt"]
-    averaged = subprocess.run([sys.executable, str(REPO / "train" / "ship.py"), str(checkpoint_path),
-                               str(tmp_path / "avg.pt"), "--deployable", "--average", str(run_dir / "kept" / "1.pt")],
-                              capture_output=True, text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
-                              timeout=300)
-    assert averaged.returncode == 0, averaged.stderr[-4000:]
+    run_train("ship.py", str(checkpoint_path), str(tmp_path / "avg.pt"), "--deployable", "--average",
+              str(run_dir / "kept" / "1.pt"))
     first_weights = torch.load(run_dir / "kept" / "1.pt", weights_only=True)["learner"]["network"]
     averaged_weights = torch.load(tmp_path / "avg.pt", weights_only=True)["learner"]["network"]
     name = "decoder.0.weight"
     assert torch.allclose(averaged_weights[name], (first_weights[name] + network_after_two[name]) / 2, atol=1e-7)
     assert torch.isfinite(load_student(tmp_path / "avg.pt", obs_layout, "cpu")(student_obs)).all()
     # The moving average training kept (train/ship.py --ema): the mean of the two iterates at decay 0.5.
-    ema_shipped = subprocess.run([sys.executable, str(REPO / "train" / "ship.py"), str(checkpoint_path),
-                                  str(tmp_path / "ema.pt"), "--deployable", "--ema"], capture_output=True, text=True,
-                                 cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
-    assert ema_shipped.returncode == 0, ema_shipped.stderr[-4000:]
+    run_train("ship.py", str(checkpoint_path), str(tmp_path / "ema.pt"), "--deployable", "--ema")
     ema = torch.load(tmp_path / "ema.pt", weights_only=True)
     assert ema["extra"]["ema"] == {"decay": 0.5, "count": 2}
     assert torch.allclose(ema["learner"]["network"][name], averaged_weights[name], atol=1e-6)
@@ -133,10 +132,8 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     with pytest.raises(KeyError, match="decoder.0.weight"):
         load_student(tmp_path / "broken.pt", obs_layout, "cpu")
 
-    exported = subprocess.run([sys.executable, str(REPO / "train" / "export.py"), "--checkpoint", str(checkpoint_path),
-                               "--out", str(tmp_path / "student.onnx"), "--check-count", "16"], capture_output=True,
-                              text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
-    assert exported.returncode == 0, exported.stderr[-4000:]
+    exported = run_train("export.py", "--checkpoint", str(checkpoint_path), "--out", str(tmp_path / "student.onnx"),
+                         "--check-count", "16")
     assert json.loads(exported.stdout.splitlines()[-1])["parity_max_abs"] <= 1e-5
 
     resumed = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "3",
