@@ -14,17 +14,18 @@ for ARCH in cvae mlp; do
   RUN=runs/students/$ARCH; EXTRA=""; TAG=""
   if [ $ARCH = cvae ] && [ -n "${CVAE_FLAGS:-}" ]; then RUN=runs/students/cvae+; EXTRA=$CVAE_FLAGS; fi
   if [ "${SEED:-0}" != 0 ]; then TAG=_seed$SEED; RUN=$RUN$TAG; fi
+  BACK=$OUT/student_$ARCH$TAG
   FROM=$(resume_from $RUN)
   ( python train/student.py --device cuda --env-count 2048 --iterations ${ITERATIONS:-200} --arch $ARCH \
       --noise-level ${NOISE:-0} --teacher checkpoints/teacher.pt --eval-every 0 --save-every 25 --keep-every 25 \
       --dagger.ema-decay ${EMA:-0.95} --seed ${SEED:-0} --dagger.seed ${SEED:-0} --time-budget-s $BUDGET \
       --run-dir $RUN $FROM $EXTRA \
       2>&1 | quiet | tail -30 > $RUN.log
-    python train/ship.py $RUN/checkpoint.pt $OUT/student_$ARCH$TAG.pt --deployable --half >> $RUN.log 2>&1
-    python train/ship.py $RUN/checkpoint.pt $OUT/student_$ARCH${TAG}_ema.pt --deployable --half --ema >> $RUN.log 2>&1
+    python train/ship.py $RUN/checkpoint.pt $BACK.pt --deployable --half >> $RUN.log 2>&1
+    python train/ship.py $RUN/checkpoint.pt ${BACK}_ema.pt --deployable --half --ema >> $RUN.log 2>&1
     KEPT=($(ls $RUN/kept | sort -n | tail -3))
     if [ ${#KEPT[@]} = 3 ]; then
-      python train/ship.py $RUN/kept/${KEPT[2]} $OUT/student_$ARCH${TAG}_avg.pt --deployable --half \
+      python train/ship.py $RUN/kept/${KEPT[2]} ${BACK}_avg.pt --deployable --half \
         --average $RUN/kept/${KEPT[0]} $RUN/kept/${KEPT[1]} >> $RUN.log 2>&1
     fi ) &
 done
