@@ -3,21 +3,18 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 
+from scripts import run_train
 from state_compare import assert_states_equal
 from unitracker import robot
 from unitracker.kernels.observations import ObsLayout
 from unitracker.learn import PPO, ActorCritic, ActorCriticConfig, PPOConfig, load_checkpoint, save_checkpoint
 from unitracker.learn.runs import load_student, plain, teacher_layout
 
-REPO = Path(__file__).resolve().parents[2]
 TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--save-every", "1",
         "--eval-clips", "1", "--dagger.steps-per-env", "8", "--dagger.epoch-count", "2",
         "--dagger.mini-batch-count", "2"]
@@ -48,25 +45,13 @@ def write_random_teacher(teacher_module, path: Path) -> Path:
                            layout=teacher_layout(layout), config={"args": plain(args)})
 
 
-def run_train(script: str, *flags: str) -> subprocess.CompletedProcess:
-    """Run ``train/<script>`` with ``flags`` in a fresh interpreter; it must succeed."""
-    result = subprocess.run([sys.executable, str(REPO / "train" / script), *flags], capture_output=True,
-                            text=True, check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
-    assert result.returncode == 0, result.stderr[-4000:]
-    return result
-
-
-def run_script(*flags: str) -> subprocess.CompletedProcess:
-    return run_train("student.py", *flags)
-
-
 def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
     run_dir = tmp_path / "cvae"
     layout = {"layout": "unused"}  # the student's layout is checked below through the script's own resume
 
-    first = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "2",
-                       "--eval-every", "2", "--keep-every", "1", "--dagger.ema-decay", "0.5")
+    first = run_train("student.py", *TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir),
+                      "--iterations", "2", "--eval-every", "2", "--keep-every", "1", "--dagger.ema-decay", "0.5")
     lines = [json.loads(line) for line in first.stdout.splitlines() if line.startswith("{")]
     evaluation = next(line for line in lines if "eval/success_rate" in line)
     assert evaluation["iteration"] == 2
@@ -136,8 +121,8 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
                          "--check-count", "16")
     assert json.loads(exported.stdout.splitlines()[-1])["parity_max_abs"] <= 1e-5
 
-    resumed = run_script(*TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "3",
-                         "--eval-every", "0", "--resume", str(checkpoint_path))
+    resumed = run_train("student.py", *TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir),
+                        "--iterations", "3", "--eval-every", "0", "--resume", str(checkpoint_path))
     assert "resumed" in resumed.stdout and "at iteration 2" in resumed.stdout
     raw = torch.load(checkpoint_path, weights_only=True)
     assert raw["iteration"] == 3 and raw["learner"]["update_count"] == 3

@@ -5,15 +5,13 @@ train/adapt_compare.py plots it against a from-scratch run."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
 
+from scripts import run_train
 from state_compare import assert_states_equal
 from unitracker import robot
 from unitracker.kernels.observations import ObsLayout
@@ -23,7 +21,6 @@ from unitracker.learn.runs import load_student, plain, student_layout
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
 from unitracker.motion.dataset import Dataset
 
-REPO = Path(__file__).resolve().parents[2]
 LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
 CLIP = "proc/idle_sway/000"
 TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--clips", CLIP,
@@ -55,19 +52,12 @@ def student_checkpoint(tmp_path_factory, train_script) -> Path:
                            config={"args": plain(args)})
 
 
-def run_script(*flags: str) -> subprocess.CompletedProcess:
-    result = subprocess.run([sys.executable, str(REPO / "train" / "adapt.py"), *flags], capture_output=True,
-                            text=True, check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
-    assert result.returncode == 0, result.stderr[-4000:]
-    return result
-
-
 def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module, student_checkpoint, train_script):
     import tyro
 
     split = tmp_path / "split"
-    first = run_script(*TINY, "--student", str(student_checkpoint), "--run-dir", str(split), "--iterations", "1",
-                       "--eval-every", "1")
+    first = run_train("adapt.py", *TINY, "--student", str(student_checkpoint), "--run-dir", str(split),
+                      "--iterations", "1", "--eval-every", "1")
     lines = [json.loads(line) for line in first.stdout.splitlines() if line.startswith("{")]
     evaluation = next(line for line in lines if "eval/success_rate" in line)
     assert evaluation["iteration"] == 1 and 0.0 <= evaluation["eval/success_rate"] <= 1.0
@@ -100,8 +90,8 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     with pytest.raises(ValueError, match="no residual"):
         policy_from_checkpoint(student_checkpoint, stand_in, residual=False)
 
-    resumed = run_script(*TINY, "--student", str(student_checkpoint), "--run-dir", str(split), "--iterations", "2",
-                         "--eval-every", "0", "--resume", str(split / "checkpoint.pt"))
+    resumed = run_train("adapt.py", *TINY, "--student", str(student_checkpoint), "--run-dir", str(split),
+                        "--iterations", "2", "--eval-every", "0", "--resume", str(split / "checkpoint.pt"))
     assert "resumed" in resumed.stdout and "at iteration 1" in resumed.stdout
     straight = tmp_path / "straight"
     adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--student", str(student_checkpoint), "--run-dir",
