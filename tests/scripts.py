@@ -10,9 +10,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_train(script: str, *flags: str) -> subprocess.CompletedProcess:
-    """Run ``train/<script>`` with ``flags`` from the repository root; it must succeed within five minutes."""
-    result = subprocess.run([sys.executable, str(REPO / "train" / script), *flags], capture_output=True,
-                            text=True, check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+def run_train(script: str, *flags: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run ``train/<script>`` with ``flags`` from the repository root; it must succeed within ``timeout`` seconds."""
+    result = subprocess.run([sys.executable, str(REPO / "train" / script), *flags], capture_output=True, text=True,
+                            check=False, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=timeout)
     assert result.returncode == 0, result.stderr[-4000:]
     return result

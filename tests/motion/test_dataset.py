@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from scripts import run_train
 from unitracker import robot
 from unitracker.motion.dataset import REAL_TEST_STEMS, Manifest, Split, build_manifest, clip_digest
 from unitracker.motion.filter import filter_clips
@@ -156,12 +153,8 @@ def test_cli_list(tmp_path):
 
     if not hasattr(generator, "generate_default_clips"):
         pytest.skip("unitracker.motion.generator has no generate_default_clips yet")
-    repo = Path(__file__).resolve().parents[2]
-    result = subprocess.run(
-        [sys.executable, str(repo / "train" / "dataset.py"), "list", "--seed-count", "1", "--no-real",
-         "--save", str(tmp_path / "m.json")],
-        capture_output=True, text=True, cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)}, timeout=120)
-    assert result.returncode == 0, result.stderr[-2000:]
+    result = run_train("dataset.py", "list", "--seed-count", "1", "--no-real", "--save", str(tmp_path / "m.json"),
+                       timeout=120)
     assert "total" in result.stdout
     assert Manifest.load(tmp_path / "m.json").entries
 
