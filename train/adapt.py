@@ -17,11 +17,12 @@ chosen clips only, so the adaptive start sampler draws from them alone. ``--from
 with no student (``a_final = ã``), same observations and reward: the paper's comparison.
 
 The periodic evaluation sweeps the adapted policy (deterministic ``a_final``) over the chosen clips; the student
-alone is scored once on the same sweep as ``eval_student/*``. Checkpoints are atomic and hold the policy (decoder,
-critic, log-std, its normalisers), optimiser, generator, env state (sampler included), RNG, iteration, the clip
-names, the accumulated training wall time and the frozen student itself (weights, normaliser, architecture: the
-checkpoint plays without the student's file; a resume with another student or other clips is refused).
-``--time-budget-s`` stops a run cleanly.
+alone is scored once on the same sweep as ``eval_student/*``, and with ``--ema-decay`` the moving average of the
+decoder's weights as ``eval_ema/*`` (ship it with ``train/ship.py --ema``). Checkpoints are atomic and hold the
+policy (decoder, critic, log-std, its normalisers), optimiser, generator, env state (sampler included), RNG,
+iteration, the clip names, the accumulated training wall time and the frozen student itself (weights, normaliser,
+architecture: the checkpoint plays without the student's file; a resume with another student or other clips is
+refused) and the moving average if one is kept. ``--time-budget-s`` stops a run cleanly.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import tyro
 import warp as wp
 
 from unitracker.env import TrackingEnv, student_env_config
+from unitracker.learn.average import WeightAverage
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
@@ -115,6 +117,10 @@ class Args:
     ppo: PPOConfig = PPOConfig(actor_obs_key="student", critic_obs_key="critic", normalize_obs=False)
     """PPO settings; the residual policy normalises its raw inputs itself (``--residual.normalize-obs``)."""
     residual: ResidualConfig = ResidualConfig()
+    ema_decay: float = 0.0
+    """Decay per iteration of a moving average of the residual decoder's weights kept beside them (0: none; see
+    :mod:`unitracker.learn.average`). It never acts in training; it is evaluated as ``eval_ema/*``, and
+    ``train/ship.py --ema`` ships it in place of the decoder."""
     penalty_curriculum: bool | None = None
     """Scale the penalties by the stage-1 curriculum (``None``: on from scratch, where a random policy at full
     penalties learns to fall at once; off for adaptation, whose student already stays up)."""
@@ -194,6 +200,7 @@ def main(args: Args) -> None:
                             generator=torch.Generator().manual_seed(args.seed), device=device)
     ppo = residual_ppo(policy, env.env_count, dataclasses.replace(args.ppo, seed=args.seed), device=device,
                        distributed=context)
+    ema = WeightAverage(policy, args.ema_decay, prefix="residual.") if args.ema_decay > 0.0 else None
     layout = adapt_layout(obs_layout, from_scratch=args.from_scratch)
     use_curriculum = args.from_scratch if args.penalty_curriculum is None else args.penalty_curriculum
     penalty_scale = args.curriculum.start if use_curriculum else 1.0
@@ -206,6 +213,8 @@ def main(args: Args) -> None:
         if record is not None and checkpoint.extra["student"]["digest"] != record["digest"]:
             raise SystemExit(f"{args.resume} adapted another student than {args.student}")
         ppo.load_state_dict(checkpoint.learner)
+        if ema is not None:
+            ema.load_state_dict(checkpoint.learner.get("ema"), policy)
         env.load_state_dict(checkpoint.extra["env"])
         start_iteration, wall_s = checkpoint.iteration, float(checkpoint.extra["wall_s"])
         penalty_scale = float(checkpoint.extra["penalty_scale"])
@@ -220,7 +229,8 @@ def main(args: Args) -> None:
     def save(iteration: int) -> None:
         # Rank 0's file is the run's checkpoint; other ranks keep their own env state (their envs differ) beside it.
         path = run_dir / ("checkpoint.pt" if context.rank == 0 else f"checkpoint.rank{context.rank}.pt")
-        save_checkpoint(path, iteration=iteration, learner=ppo.state_dict(), layout=layout, config=run_config,
+        learner = ppo.state_dict() | ({} if ema is None else {"ema": ema.state_dict()})
+        save_checkpoint(path, iteration=iteration, learner=learner, layout=layout, config=run_config,
                         extra={"env": env.state_dict(), "student": record, "wall_s": wall_s,
                                "penalty_scale": penalty_scale})
 
@@ -242,6 +252,8 @@ def main(args: Args) -> None:
         synchronize(device)
         t1 = time.perf_counter()
         stats = residual_update(ppo)
+        if ema is not None:
+            ema.update(policy)
         env.apply_randomization()
         env.sampler.update()
         synchronize(device)
@@ -259,6 +271,9 @@ def main(args: Args) -> None:
                     "adapt/residual_rms": _residual_rms(policy, ppo), "curriculum/penalty_scale": penalty_scale}
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", lambda o: policy(o["student"]))
+            if ema is not None:
+                averaged = ema.averaged_copy(policy)
+                scalars |= evaluate("eval_ema", lambda o: averaged(o["student"]))
             if not student_scored:
                 scalars |= evaluate("eval_student", lambda o: student(o["student"]))
                 student_scored = True

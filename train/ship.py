@@ -6,13 +6,15 @@
     python train/ship.py runs/student/mlp_future5_noise0/checkpoint.pt student_avg.pt \
         --average runs/student/mlp_future5_noise0/kept/{360,380}.pt      # weights averaged (student.py --keep-every)
     python train/ship.py runs/student/mlp_future5_noise0/checkpoint.pt student_ema.pt --ema   # --dagger.ema-decay
+    python train/ship.py runs/adapt/residual_proc-steps-014+9/checkpoint.pt adapted_ema.pt --ema  # adapt --ema-decay
 
 The result loads wherever the full checkpoint does (``train/evaluate.py``, ``train/student.py --teacher``,
 ``train/export.py``) but cannot resume training: optimiser, episode buffers, generators and env state are dropped.
 With ``--deployable`` a student also drops what only training reads (the CVAE's encoder of oracle observations):
 it still evaluates, exports and adapts, but can no longer be distilled further. With ``--average`` the networks are the
 mean of the source's and those checkpoints' (of the same run; the source's normalisers and config are kept). With
-``--ema`` a student's network is the moving average of its weights that training kept (``--dagger.ema-decay``).
+``--ema`` a student's network, or an adapted policy's decoder, is the moving average of its weights that training
+kept (``train/student.py --dagger.ema-decay``, ``train/adapt.py --ema-decay``).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ class Args:
     average: tuple[Path, ...] = ()
     """Earlier checkpoints of the source's run to average the networks with (weight averaging)."""
     ema: bool = False
-    """Ship a student's moving average of its weights (kept in training with ``--dagger.ema-decay``) as its network."""
+    """Ship the moving average of the weights kept in training (a student's, an adapted decoder's) in their place."""
 
 
 def main(args: Args) -> None:

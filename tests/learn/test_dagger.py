@@ -99,7 +99,7 @@ def test_the_moving_average_is_the_mean_of_the_first_iterates_then_exponential_a
         for _ in range(4):
             obs, _ = iterate(learner, env, obs, 1)
             weights.append(copy.deepcopy(learner.network.state_dict()))
-            averages.append(None if learner.ema is None else copy.deepcopy(learner.ema))
+            averages.append(None if learner.ema is None else copy.deepcopy(learner.ema.weights))
         runs[decay] = learner, weights, averages
     plain, averaged = runs[0.0], runs[0.5]
     assert plain[0].ema is None and "ema" not in plain[0].state_dict()
@@ -131,11 +131,11 @@ def test_the_moving_average_is_the_mean_of_the_first_iterates_then_exponential_a
     resumed = DAgger(toy_cvae(seed=3), toy_teacher(), TOY_ENVS, dataclasses.replace(TOY_DAGGER, ema_decay=0.5),
                      device="cpu")
     resumed.load_state_dict(plain[0].state_dict())
-    assert resumed.ema_count == 0
+    assert resumed.ema.count == 0
     env = StudentTargetEnv(TOY_ENVS, seed=2)
     iterate(resumed, env, env.reset(), 1)
-    assert resumed.ema_count == 1
-    assert_states_equal(resumed.ema, resumed.network.state_dict())
+    assert resumed.ema.count == 1
+    assert_states_equal(resumed.ema.weights, resumed.network.state_dict())
     with pytest.raises(ValueError, match="ema_decay"):
         DAgger(toy_mlp(), toy_teacher(), TOY_ENVS, dataclasses.replace(TOY_DAGGER, ema_decay=1.0), device="cpu")
 

@@ -1,6 +1,7 @@
 """train/adapt.py end to end at a tiny size with a random student checkpoint: it trains, evaluates, checkpoints the
-frozen student with the residual, resumes bitwise, plays through the evaluator's loader (residual on and off), and
-train/adapt_compare.py plots it against a from-scratch run."""
+frozen student with the residual, resumes bitwise (the moving average of the decoder too), plays through the
+evaluator's loader (residual on and off), ships the moving average, and train/adapt_compare.py plots it against a
+from-scratch run."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from state_compare import assert_states_equal
 from unitracker import robot
 from unitracker.kernels.observations import ObsLayout
 from unitracker.learn import DAgger, save_checkpoint
+from unitracker.learn.checkpoint import strip_checkpoint
 from unitracker.learn.residual import adapt_layout, load_adapted, student_digest
 from unitracker.learn.runs import load_student, plain, student_layout
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
@@ -25,7 +27,7 @@ LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5
 CLIP = "proc/idle_sway/000"
 TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--clips", CLIP,
         "--save-every", "1", "--ppo.steps-per-env", "8", "--ppo.epoch-count", "2", "--ppo.mini-batch-count", "2",
-        "--residual.hidden-dims", "32", "--residual.critic-hidden-dims", "32"]
+        "--residual.hidden-dims", "32", "--residual.critic-hidden-dims", "32", "--ema-decay", "0.5"]
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +64,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     evaluation = next(line for line in lines if "eval/success_rate" in line)
     assert evaluation["iteration"] == 1 and 0.0 <= evaluation["eval/success_rate"] <= 1.0
     assert 0.0 <= evaluation["eval_student/success_rate"] <= 1.0 and evaluation["eval_student/mpkpe_mm"] > 0.0
+    assert 0.0 <= evaluation["eval_ema/success_rate"] <= 1.0
     config = json.loads((split / "config.json").read_text())
     assert config["clips"] == [CLIP] and config["env"]["obs"]["noise_level"] == 0
     assert config["env"]["randomization"]["dynamics"] and config["env"]["penalty_scale"] == 1.0
@@ -101,6 +104,16 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     assert a["iteration"] == b["iteration"] == 2 and b["learner"]["update_count"] == 2
     assert_states_equal(a["learner"], b["learner"], "learner")
     assert_states_equal(a["extra"]["env"], b["extra"]["env"], "env")
+
+    # The moving average of the decoder (the mean of its two iterates here) ships in its place; the rest stays.
+    average = b["learner"]["ema"]
+    assert average["count"] == 2 and set(average["weights"]) == \
+        {name for name in b["learner"]["actor_critic"] if name.startswith("residual.")}
+    shipped = strip_checkpoint(split / "checkpoint.pt", tmp_path / "adapted_ema.pt", ema=True)
+    played = load_adapted(shipped, LAYOUT, "cpu").state_dict()
+    for name, value in b["learner"]["actor_critic"].items():
+        assert torch.equal(played[name], average["weights"].get(name, value)), name
+    assert not torch.equal(played["residual.0.weight"], b["learner"]["actor_critic"]["residual.0.weight"])
 
     with pytest.raises(SystemExit, match="another student"):
         other = tmp_path / "other_student.pt"

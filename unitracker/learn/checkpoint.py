@@ -193,8 +193,9 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
         half: Store the networks' floating-point weights as float16 (half the file; ``load_state_dict`` casts them
             back to the module's float32, so the policy acts with weights rounded to 11 significant bits). The
             normalisers keep their precision.
-        ema: Ship the moving average of a student's weights (``DAggerConfig.ema_decay``) as its network, with
-            ``extra["ema"]`` holding its decay and the updates averaged.
+        ema: Ship the moving average of the weights kept in training (a student's, ``DAggerConfig.ema_decay``; an
+            adapted policy's decoder, ``train/adapt.py --ema-decay``) in their place, with ``extra["ema"]`` holding
+            its decay and the updates averaged.
 
     Raises:
         ValueError: if ``source`` is not a checkpoint of this format, or holds no networks, or (with ``ema``) no
@@ -205,8 +206,11 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
     if ema:
         average = state["learner"].get("ema")
         if average is None:
-            raise ValueError(f"{source} keeps no moving average of its weights (train with --dagger.ema-decay)")
-        state = dict(state, learner=dict(state["learner"], network=average["weights"]),
+            raise ValueError(f"{source} keeps no moving average of its weights (train with --dagger.ema-decay, "
+                             "or train/adapt.py --ema-decay)")
+        key = next(key for key in _NETWORKS if key in state["learner"])
+        network = dict(state["learner"][key], **average["weights"])  # the average may cover part of the network
+        state = dict(state, learner=dict(state["learner"], **{key: network}),
                      extra=dict(state["extra"], ema={"decay": average["decay"], "count": average["count"]}))
     return _write_inference(state, source, target, drop_network, half)
 

@@ -36,7 +36,6 @@ are averaged and every count, statistic and normaliser batch is summed over them
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -45,6 +44,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from unitracker.learn.average import WeightAverage
 from unitracker.learn.distributed import DistributedContext
 from unitracker.learn.normalizer import ObsNormalizer
 from unitracker.learn.ppo import VecEnv
@@ -86,10 +86,9 @@ class DAggerConfig:
     seed: int = 0
     """Seed of the learner's generator (mixing draws, latent noise, mini-batch order); rank ``r`` uses ``seed + r``."""
     ema_decay: float = 0.0
-    """Decay per iteration of an exponential moving average of the network's weights kept beside them (0: none).
-    After each update the average moves towards the weights by ``max(1 - ema_decay, 1 / n)``, ``n`` the updates
-    averaged so far: the plain mean of the first ``1 / (1 - ema_decay)`` iterates, exponential after that. It never
-    acts in training; ``DAgger.ema_deployed`` and ``train/ship.py --ema`` deploy it."""
+    """Decay per iteration of a moving average of the network's weights kept beside them (0: none; see
+    :mod:`unitracker.learn.average`). It never acts in training; ``DAgger.ema_deployed`` and ``train/ship.py --ema``
+    deploy it."""
 
 
 class DistillationStorage:
@@ -176,10 +175,8 @@ class DAgger:
         optimizer: Adam over the parameters of ``network``.
         generator: The learner's generator on ``device``.
         update_count: Calls of :meth:`update` so far (the iteration ``k`` of the mixing schedule).
-        ema: With ``ema_decay`` set, the moving average of ``network.state_dict()`` (non-float entries copied), else
-            ``None``.
-        ema_count: Updates averaged into :attr:`ema` (fewer than :attr:`update_count` when it was switched on at a
-            resume).
+        ema: With ``ema_decay`` set, the moving average of the network's weights, else ``None``. Its ``count`` is
+            the updates averaged (fewer than :attr:`update_count` when it was switched on at a resume).
     """
 
     def __init__(self, network: nn.Module, teacher: Teacher, env_count: int, config: DAggerConfig = DAggerConfig(),
@@ -213,10 +210,7 @@ class DAgger:
         self.optimizer = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
         self.generator = torch.Generator(device=self.device).manual_seed(distributed.seed(config.seed))
         self.update_count = 0
-        self.ema = None
-        if config.ema_decay > 0.0:
-            self.ema = {name: value.detach().clone() for name, value in network.state_dict().items()}
-        self.ema_count = 0
+        self.ema = WeightAverage(network, config.ema_decay) if config.ema_decay > 0.0 else None
         self._step_sums = torch.zeros(len(_STEP_NAMES), dtype=torch.float64, device=self.device)
         self._episode_return = torch.zeros(env_count, dtype=torch.float64, device=self.device)
         self._episode_length = torch.zeros(env_count, dtype=torch.float64, device=self.device)
@@ -268,9 +262,7 @@ class DAgger:
         this learner's normaliser (shared)."""
         if self.ema is None:
             raise RuntimeError("this learner keeps no moving average (DAggerConfig.ema_decay is 0)")
-        network = copy.deepcopy(self.network)
-        network.load_state_dict(self.ema)
-        return DeployableStudent(network, self._student_normalizer())
+        return DeployableStudent(self.ema.averaged_copy(self.network), self._student_normalizer())
 
     def _student_normalizer(self) -> ObsNormalizer | None:
         key = self.config.student_obs_key
@@ -356,19 +348,8 @@ class DAgger:
                 sums = mini_sums if sums is None else sums + mini_sums
         self.update_count += 1
         if self.ema is not None:
-            self._update_ema()
+            self.ema.update(self.network)
         return self._statistics(sums, counts, grad_norm_sum, batch, (*_BASE_STAT_NAMES, *term_names), teacher_mix)
-
-    @torch.no_grad()
-    def _update_ema(self) -> None:
-        self.ema_count += 1
-        rate = max(1.0 - self.config.ema_decay, 1.0 / self.ema_count)
-        for name, value in self.network.state_dict().items():
-            average = self.ema[name]
-            if average.is_floating_point() and rate < 1.0:
-                average.lerp_(value, rate)
-            else:
-                average.copy_(value)
 
     @torch.no_grad()
     def evaluate(self, batch: Mapping[str, torch.Tensor], *, seed: int = 0) -> dict[str, float]:
@@ -476,8 +457,7 @@ class DAgger:
             "episode_length": self._episode_length.clone(),
         }
         if self.ema is not None:
-            state["ema"] = {"weights": {name: value.clone() for name, value in self.ema.items()},
-                            "count": self.ema_count, "decay": self.config.ema_decay}
+            state["ema"] = self.ema.state_dict()
         return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -493,7 +473,4 @@ class DAgger:
         self._episode_return.copy_(state["episode_return"])
         self._episode_length.copy_(state["episode_length"])
         if self.ema is not None:
-            saved = state.get("ema")
-            for name, value in (saved["weights"] if saved else self.network.state_dict()).items():
-                self.ema[name].copy_(value)
-            self.ema_count = int(saved["count"]) if saved else 0
+            self.ema.load_state_dict(state.get("ema"), self.network)
