@@ -33,6 +33,7 @@ import json
 import logging
 import math
 import time
+from functools import partial
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,7 +64,7 @@ from unitracker.learn.runs import (
     progress,
     start_process,
     sweep_evaluator,
-    synchronize,
+    train_iteration,
 )
 from unitracker.motion.dataset import DatasetConfig, default_dataset
 from unitracker.motion.library import MotionLibrary
@@ -247,18 +248,11 @@ def main(args: Args) -> None:
         if budget_exhausted(context, wall_start, iteration_s, args.time_budget_s):
             log.print(f"time budget reached at iteration {iteration}")
             break
-        t0 = time.perf_counter()
-        obs = ppo.collect(env, obs, on_step=tally.add)
-        synchronize(device)
-        t1 = time.perf_counter()
-        stats = residual_update(ppo)
+        obs, stats, times = train_iteration(env, obs, partial(ppo.collect, on_step=tally.add),
+                                            partial(residual_update, ppo), device)
         if ema is not None:
             ema.update(policy)
-        env.apply_randomization()
-        env.sampler.update()
-        synchronize(device)
-        t2 = time.perf_counter()
-        iteration_s = t2 - t0
+        iteration_s = times.seconds
         wall_s += iteration_s
         if use_curriculum:
             penalty_scale = args.curriculum.next_scale(penalty_scale, stats["episode_length_mean"])
@@ -267,7 +261,7 @@ def main(args: Args) -> None:
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
-        scalars |= perf_scalars(samples, t0, t1, t2) | {"perf/train_wall_s": wall_s,
+        scalars |= perf_scalars(samples, *times) | {"perf/train_wall_s": wall_s,
                     "adapt/residual_rms": _residual_rms(policy, ppo), "curriculum/penalty_scale": penalty_scale}
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", lambda o: policy(o["student"]))

@@ -23,6 +23,7 @@ import dataclasses
 import json
 import logging
 import time
+from functools import partial
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -46,7 +47,7 @@ from unitracker.learn.runs import (
     start_process,
     student_layout,
     sweep_evaluator,
-    synchronize,
+    train_iteration,
 )
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
@@ -183,21 +184,13 @@ def main(args: Args) -> None:
         if budget_exhausted(context, wall_start, iteration_s, args.time_budget_s):
             log.print(f"time budget reached at iteration {iteration}")
             break
-        t0 = time.perf_counter()
-        obs = dagger.collect(env, obs, on_step=tally.add)
-        synchronize(device)
-        t1 = time.perf_counter()
-        stats = dagger.update()
-        env.apply_randomization()
-        env.sampler.update()
-        synchronize(device)
-        t2 = time.perf_counter()
-        iteration_s = t2 - t0
+        obs, stats, times = train_iteration(env, obs, partial(dagger.collect, on_step=tally.add), dagger.update, device)
+        iteration_s = times.seconds
 
         samples = args.dagger.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"dagger/{k}": v for k, v in stats.items()}
-        scalars |= perf_scalars(samples, t0, t1, t2)
+        scalars |= perf_scalars(samples, *times)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", dagger.act_inference)
             if dagger.ema is not None:

@@ -17,6 +17,7 @@ import dataclasses
 import json
 import logging
 import time
+from functools import partial
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,7 +39,7 @@ from unitracker.learn.runs import (
     progress,
     start_process,
     sweep_evaluator,
-    synchronize,
+    train_iteration,
     teacher_layout,
 )
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
@@ -157,16 +158,8 @@ def main(args: Args) -> None:
         if budget_exhausted(context, wall_start, iteration_s, args.time_budget_s):
             log.print(f"time budget reached at iteration {iteration}")
             break
-        t0 = time.perf_counter()
-        obs = ppo.collect(env, obs, on_step=tally.add)
-        synchronize(device)
-        t1 = time.perf_counter()
-        stats = ppo.update()
-        env.apply_randomization()
-        env.sampler.update()
-        synchronize(device)
-        t2 = time.perf_counter()
-        iteration_s = t2 - t0
+        obs, stats, times = train_iteration(env, obs, partial(ppo.collect, on_step=tally.add), ppo.update, device)
+        iteration_s = times.seconds
 
         penalty_scale = args.curriculum.next_scale(penalty_scale, stats["episode_length_mean"])
         env.set_penalty_scale(penalty_scale)
@@ -174,7 +167,7 @@ def main(args: Args) -> None:
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
-        scalars |= perf_scalars(samples, t0, t1, t2) | {"curriculum/penalty_scale": penalty_scale}
+        scalars |= perf_scalars(samples, *times) | {"curriculum/penalty_scale": penalty_scale}
         if args.eval_every > 0 and (iteration + 1) % args.eval_every == 0:
             if evaluate is not None:
                 scalars |= evaluate("eval", ppo.act_inference)

@@ -6,7 +6,10 @@ import dataclasses
 import enum
 import hashlib
 import json
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import torch
 
@@ -14,6 +17,7 @@ from unitracker import robot
 from unitracker.learn.distributed import DistributedContext, init_distributed
 
 __all__ = [
+    "IterationTimes",
     "RolloutTally",
     "budget_exhausted",
     "load_student",
@@ -25,6 +29,7 @@ __all__ = [
     "sweep_evaluator",
     "synchronize",
     "teacher_layout",
+    "train_iteration",
 ]
 
 
@@ -175,13 +180,40 @@ class RolloutTally:
 def budget_exhausted(context, started: float, last_iteration_s: float, budget_s: float | None) -> bool:
     """Whether the next iteration would end past ``budget_s`` of wall time since ``started``, agreed by all ranks
     (one rank stopping alone would leave the others waiting in a collective)."""
-    import time
-
     if budget_s is None:
         return False
     over = torch.tensor(float(time.perf_counter() - started + last_iteration_s > budget_s), device=context.device)
     context.all_reduce_sum_(over)
     return over.item() > 0
+
+
+class IterationTimes(NamedTuple):
+    """Wall times [s, ``time.perf_counter``] of one training iteration: its start, the rollout collected, the learner
+    updated (both after a device sync)."""
+
+    start: float
+    collected: float
+    learned: float
+
+    @property
+    def seconds(self) -> float:
+        return self.learned - self.start
+
+
+def train_iteration(env, obs, collect: Callable, update: Callable[[], dict[str, Any]],
+                    device: torch.device) -> tuple[Any, dict[str, Any], IterationTimes]:
+    """One iteration of on-policy training: ``collect(env, obs)`` runs a rollout and returns the last observation,
+    ``update()`` learns from it and returns its statistics; then the envs draw their next randomisation and the
+    adaptive start sampler folds in the rollout's failures. Returns the observation, the statistics and the times."""
+    start = time.perf_counter()
+    obs = collect(env, obs)
+    synchronize(device)
+    collected = time.perf_counter()
+    stats = update()
+    env.apply_randomization()
+    env.sampler.update()
+    synchronize(device)
+    return obs, stats, IterationTimes(start, collected, time.perf_counter())
 
 
 def perf_scalars(samples: int, start: float, collected: float, learned: float) -> dict[str, float]:
