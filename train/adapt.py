@@ -33,8 +33,8 @@ import json
 import logging
 import math
 import time
-from functools import partial
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import torch

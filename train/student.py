@@ -23,8 +23,8 @@ import dataclasses
 import json
 import logging
 import time
-from functools import partial
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Annotated
 

@@ -17,8 +17,8 @@ import dataclasses
 import json
 import logging
 import time
-from functools import partial
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -39,8 +39,8 @@ from unitracker.learn.runs import (
     progress,
     start_process,
     sweep_evaluator,
-    train_iteration,
     teacher_layout,
+    train_iteration,
 )
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
 from unitracker.motion.library import MotionLibrary
