@@ -201,7 +201,7 @@ def main(args: Args) -> None:
                             generator=torch.Generator().manual_seed(args.seed), device=device)
     ppo = residual_ppo(policy, env.env_count, dataclasses.replace(args.ppo, seed=args.seed), device=device,
                        distributed=context)
-    ema = WeightAverage(policy, args.ema_decay, prefix="residual.") if args.ema_decay > 0.0 else None
+    ema = WeightAverage(policy, args.ema_decay, prefix="residual.") if args.ema_decay != 0.0 else None
     layout = adapt_layout(obs_layout, from_scratch=args.from_scratch)
     use_curriculum = args.from_scratch if args.penalty_curriculum is None else args.penalty_curriculum
     penalty_scale = args.curriculum.start if use_curriculum else 1.0
