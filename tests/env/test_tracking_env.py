@@ -141,8 +141,8 @@ def test_eager_reset_after_load_leaves_other_envs_as_loaded(env_clips, device):
 
 
 def test_nan_envs_reset_alone_and_others_stay_bitwise_clean(env_clips, device):
-    """Put NaN into the joint velocities of envs 1 and 3: they end as NONFINITE, invalid, with zero reward, restart
-    finite; the other envs equal a clean run bitwise."""
+    """Put NaN into the joint velocities of envs 1 and 3: they end as NONFINITE, invalid, with zero reward and zero
+    terminal observations, restart finite with fresh observations; the other envs equal a clean run bitwise."""
     poisoned, clean = make_env(env_clips, device), make_env(env_clips, device)
     for e in (poisoned, clean):
         run(e, 4)
@@ -156,6 +156,8 @@ def test_nan_envs_reset_alone_and_others_stay_bitwise_clean(env_clips, device):
         assert not poisoned.valid[i] and not poisoned.terminated[i] and poisoned.truncated[i]
         assert poisoned.reward[i] == 0.0
         assert torch.all(poisoned.terminal_obs["critic"][i] == 0.0)
+        for key in ("teacher", "critic"):  # the first observation of the next episode is whole, not zeroed
+            assert torch.count_nonzero(poisoned.obs[key][i]) > poisoned.obs[key].shape[1] // 2, key
     assert torch.isfinite(poisoned.obs["teacher"]).all() and torch.isfinite(poisoned.obs["student"]).all()
     for e in (poisoned, clean):
         run(e, 10, start=5)

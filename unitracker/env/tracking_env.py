@@ -182,6 +182,10 @@ class TrackingEnv:
 
         def observations():
             self._observe_privileged(self._all_envs)
+            # A non-finite env's rows are zeroed here, before its reset writes fresh ones, so no NaN reaches
+            # learning and the first observation of its next episode is whole.
+            obs_k.zero_invalid_rows(self._valid, self._teacher)
+            obs_k.zero_invalid_rows(self._valid, self._critic)
             wp.copy(self._terminal_teacher, self._teacher)
             wp.copy(self._terminal_critic, self._critic)
 
@@ -209,8 +213,6 @@ class TrackingEnv:
                                    self._joint_qd, self._last_action, self.reference, self._teacher)
         obs_k.critic_observations(env_mask, self._teacher, self.robot, self._feet_force, self._privileged,
                                   self.reference.ref_time_left, self._critic)
-        obs_k.zero_invalid_rows(self._valid, self._teacher)
-        obs_k.zero_invalid_rows(self._valid, self._critic)
 
     def _reset_envs(self, env_mask: wp.array, *, sample: bool = True) -> None:
         """Reference state initialisation of the envs of ``env_mask`` and their fresh observations."""
