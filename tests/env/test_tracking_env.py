@@ -211,3 +211,23 @@ def test_state_dict_round_trip_continues_bitwise(env_clips, device):
     a, b = snapshot(original), snapshot(resumed)
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_previous_action_is_the_commanded_one_under_delay(env_clips, device):
+    """With action delay drawn, the teacher and student observe clip(a_{t−1}), the action they commanded, not the
+    delayed one that reached the joints."""
+    config = teacher_env_config(ENV_COUNT)
+    env = make_env(env_clips, device, randomization=dataclasses.replace(config.randomization, dynamics=True,
+                                                                          delay=True))
+    assert np.any(env._action_delay.numpy() > 0)  # the delay line is exercised
+    layout, clip = env.obs_layout, env.config.action.clip
+    teacher_at = 1 + 15 * layout.body_count + 2 * layout.joint_count
+    student_at = (layout.history_length - 1) * layout.proprio_size + 2 * layout.joint_count + 6
+    for k in range(3):
+        actions = 3.0 * random_actions(k)  # large enough that the clip acts
+        env.step(actions)
+        want = actions.clamp(-clip, clip)
+        kept = ~(env.terminated | env.truncated)
+        for key, at in (("teacher", teacher_at), ("student", student_at)):
+            seen = env.obs[key][:, at:at + layout.joint_count]
+            torch.testing.assert_close(seen[kept], want[kept], msg=key)

@@ -1,4 +1,5 @@
-"""apply_actions against a NumPy oracle: clip, scale, default offset, and the per-env delay line."""
+"""apply_actions against a NumPy oracle: clip, scale, default offset, the per-env delay line, and the commanded
+action it reports (what the policy observes), which no delay touches."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ class _Line:
         self.delay = wp.zeros(env_count, dtype=wp.int32, device=device)
         self.episode_step = wp.zeros(env_count, dtype=wp.int32, device=device)
         self.line = wp.zeros((env_count, MAX_DELAY + 1, JOINT_COUNT), dtype=float, device=device)
-        self.applied = wp.zeros((env_count, JOINT_COUNT), dtype=float, device=device)
+        self.clipped = wp.zeros((env_count, JOINT_COUNT), dtype=float, device=device)
         self.target = wp.full((env_count, COORD_COUNT), SENTINEL, dtype=float, device=device)
         self.last_action = wp.zeros((env_count, JOINT_COUNT), dtype=float, device=device)
         self.pending = wp.zeros(env_count, dtype=wp.bool, device=device)
@@ -38,7 +39,7 @@ class _Line:
     def step(self, action: np.ndarray) -> None:
         self.action.assign(action.astype(np.float32))
         apply_actions(self.wp_default, self.wp_scale, ACTION_CLIP, self.action, self.delay, self.episode_step,
-                      self.line, self.applied, self.target)
+                      self.line, self.clipped, self.target)
         self.episode_step.assign(self.episode_step.numpy() + 1)
 
     def reset(self, mask: np.ndarray) -> None:
@@ -55,7 +56,7 @@ def test_clip_scale_and_default_offset(device):
     assert np.any(np.abs(action) > ACTION_CLIP)  # the clip is exercised
     line.step(action)
     clipped = np.clip(action, -ACTION_CLIP, ACTION_CLIP)
-    np.testing.assert_allclose(line.applied.numpy(), clipped, atol=TOLERANCE)
+    np.testing.assert_allclose(line.clipped.numpy(), clipped, atol=TOLERANCE)
     target = line.target.numpy()
     np.testing.assert_allclose(target[:, 7:], line.default_pos + line.scale * clipped, atol=TOLERANCE)
     np.testing.assert_array_equal(target[:, :7], SENTINEL)
@@ -70,7 +71,8 @@ def _delayed_oracle(actions: np.ndarray, delay: np.ndarray, step: int, episode_s
 
 
 def test_delay_line_zero_one_two(device):
-    """Apply a_{t−d} for delays 0, 1 and 2, zeros (the default pose) before the first d steps, again after reset."""
+    """Apply a_{t−d} for delays 0, 1 and 2, zeros (the default pose) before the first d steps, again after reset;
+    report clip(a_t) as the commanded action at every delay."""
     rng = np.random.default_rng(1)
     delay = np.array([0, 1, 2, 0, 1, 2])
     env_count, step_count, reset_at = len(delay), 9, 5
@@ -85,20 +87,23 @@ def test_delay_line_zero_one_two(device):
             episode_start[reset_mask] = t
         line.step(actions[t])
         want = _delayed_oracle(actions, delay, t, episode_start)
-        np.testing.assert_allclose(line.applied.numpy(), want, atol=TOLERANCE, err_msg=f"step {t}")
+        np.testing.assert_allclose(line.clipped.numpy(), np.clip(actions[t], -ACTION_CLIP, ACTION_CLIP),
+                                   atol=TOLERANCE, err_msg=f"step {t}")
         np.testing.assert_allclose(line.target.numpy()[:, 7:], line.default_pos + line.scale * want, atol=TOLERANCE,
                                    err_msg=f"step {t}")
     assert np.array_equal(line.episode_step.numpy(), step_count - episode_start)
 
 
 def test_first_steps_after_reset_hold_default_pose(device):
-    """Reset a poisoned delay line: the first d targets of the episode are the default pose exactly."""
+    """Reset a poisoned delay line: the first d targets of the episode are the default pose exactly, while the
+    commanded action is the new one."""
     rng = np.random.default_rng(2)
     line = _Line(3, device, rng)
     line.delay.assign(np.array([2, 2, 1], dtype=np.int32))
     line.line.fill_(SENTINEL)
     line.episode_step.fill_(13)
     line.reset(np.array([True, True, True]))
-    line.step(rng.normal(size=(3, JOINT_COUNT)))
+    action = rng.normal(size=(3, JOINT_COUNT))
+    line.step(action)
     np.testing.assert_allclose(line.target.numpy()[:, 7:], np.tile(line.default_pos, (3, 1)), atol=TOLERANCE)
-    assert np.all(line.applied.numpy() == 0.0)
+    np.testing.assert_allclose(line.clipped.numpy(), np.clip(action, -ACTION_CLIP, ACTION_CLIP), atol=TOLERANCE)

@@ -85,7 +85,7 @@ class TrackingEnv:
 
         j, e = self.joint_count, n
         self._action = wp.zeros((e, j), dtype=float, device=d)
-        self._applied_action = wp.zeros((e, j), dtype=float, device=d)
+        self._clipped_action = wp.zeros((e, j), dtype=float, device=d)
         self._last_action = wp.zeros((e, j), dtype=float, device=d)
         self._action_line = wp.zeros((e, config.action.max_delay_steps + 1, j), dtype=float, device=d)
         self._action_delay = wp.zeros(e, dtype=wp.int32, device=d)
@@ -159,7 +159,7 @@ class TrackingEnv:
         def actions():
             actions_k.apply_actions(self._default_pos, self._action_scale, c.action.clip, self._action,
                                     self._action_delay, self._episode_step, self._action_line,
-                                    self._applied_action, self._joint_target_q)
+                                    self._clipped_action, self._joint_target_q)
             if c.randomization.dynamics:
                 dr_k.perturb(c.randomization, self._step_count, self._episode_step, self._joint_f, self._joint_qd)
 
@@ -176,9 +176,9 @@ class TrackingEnv:
             update_rewards(self._reward_weight, self._reward_sigma, self._curriculum, self._keypoint_index,
                            self._feet_index, self._actuated_index, c.reward.contact_force_threshold, self.sim.model,
                            self.robot, self._joint_q, self._joint_qd, self._joint_target_q, self._feet_force,
-                           self._applied_action, self._last_action, self._done_reason, self.reference,
+                           self._clipped_action, self._last_action, self._done_reason, self.reference,
                            self._reward_terms, self._reward)
-            wp.copy(self._last_action, self._applied_action)
+            wp.copy(self._last_action, self._clipped_action)
 
         def observations():
             self._observe_privileged(self._all_envs)
@@ -351,7 +351,7 @@ class TrackingEnv:
         reference = self.reference
         arrays |= {name: getattr(reference, name) for name in vars(reference) if isinstance(getattr(reference, name),
                                                                                           wp.array)}
-        names = ("_action", "_applied_action", "_last_action", "_action_line", "_action_delay", "_episode_step",
+        names = ("_action", "_last_action", "_action_line", "_action_delay", "_episode_step",
                  "_step_count", "_history", "_history_head", "_teacher", "_critic", "_student", "_reward",
                  "_reward_terms", "_done_reason", "_terminated", "_truncated", "_valid", "_reset_mask",
                  "_pending_randomization", "_draw_count", "_privileged", "_mass_scale", "_gain_scale", "_curriculum",

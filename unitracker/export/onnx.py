@@ -62,7 +62,8 @@ _PROPRIO_FIELDS = (
     ("joint_vel", 23, "rad/s", "joint space: hinge rates, joint_names order"),
     ("root_ang_vel_b", 3, "rad/s", "root (pelvis) frame: R_root^T w_root"),
     ("projected_gravity_b", 3, "1", "root frame: R_root^T (0, 0, -1)"),
-    ("last_action", 23, "action", "the clipped action applied at the previous control step (0 after a reset)"),
+    ("last_action", 23, "action", "the clipped action the policy output at the previous control step, before any "
+                                  "actuation delay (0 after a reset)"),
 )
 _FUTURE_FIELDS = (
     ("ref_root_height", 1, "m", "world z of the reference pelvis"),

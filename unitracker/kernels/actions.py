@@ -1,6 +1,8 @@
 """Policy actions -> PD position targets, through an optional per-env delay line.
 
-``target_q[j] = default_pos[j] + scale[j] · clip(a_{t - delay}[j], -clip, clip)`` for the 23 actuated joints.
+``target_q[j] = default_pos[j] + scale[j] · clip(a_{t - delay}[j], -clip, clip)`` for the 23 actuated joints. What
+the policy observes as its previous action, and what the action-rate term compares, is the clipped action it
+commanded, ``clip(a_t)``: a deployed policy knows what it sent, not when the motors took it.
 """
 
 from __future__ import annotations
@@ -24,23 +26,24 @@ def _apply_actions(
     episode_step_in: wp.array[wp.int32],
     # Out:
     action_line_out: wp.array3d[float],
-    applied_action_out: wp.array2d[float],
+    clipped_action_out: wp.array2d[float],
     joint_target_q_out: wp.array2d[float],
 ):
     env, j = wp.tid()
     length = action_line_out.shape[1]
     step = episode_step_in[env]
-    action_line_out[env, step % length, j] = wp.clamp(action_in[env, j], -action_clip, action_clip)
+    clipped = wp.clamp(action_in[env, j], -action_clip, action_clip)
+    clipped_action_out[env, j] = clipped
+    action_line_out[env, step % length, j] = clipped
     delay = wp.min(action_delay_in[env], length - 1)
     # Before the first `delay` steps of an episode the line still holds the zeros written at reset: the default pose.
     a = action_line_out[env, (step - delay + length) % length, j]
-    applied_action_out[env, j] = a
     joint_target_q_out[env, ROOT_COORD_COUNT + j] = default_pos[j] + action_scale[j] * a
 
 
 def apply_actions(
     default_pos: wp.array, action_scale: wp.array, action_clip: float, action: wp.array, action_delay: wp.array,
-    episode_step: wp.array, action_line: wp.array, applied_action: wp.array, joint_target_q: wp.array,
+    episode_step: wp.array, action_line: wp.array, clipped_action: wp.array, joint_target_q: wp.array,
 ) -> None:
     """Write PD targets from the policy's actions.
 
@@ -52,12 +55,12 @@ def apply_actions(
         action_delay: Per-env delay [control steps], shape [E], int32.
         episode_step: Control steps since each env's reset, shape [E], int32.
         action_line: Out: delay line of clipped actions, shape [E, max_delay + 1, 23]; zeroed at reset.
-        applied_action: Out: the clipped, delayed action that reaches the joints, shape [E, 23].
+        clipped_action: Out: the clipped action of this step, before the delay, shape [E, 23].
         joint_target_q: Out: PD targets in the coordinate layout, shape [E, 30] (entries 7.. written).
     """
     env_count, joint_count = action.shape
     wp.launch(
         _apply_actions, dim=(env_count, joint_count),
         inputs=[default_pos, action_scale, action_clip, action, action_delay, episode_step],
-        outputs=[action_line, applied_action, joint_target_q], device=action.device,
+        outputs=[action_line, clipped_action, joint_target_q], device=action.device,
     )

@@ -3,7 +3,12 @@
 Frames (suffix ``_w`` world, ``_r`` current root frame): "rotated to the local coordinate of the current pose" in
 the paper is read as the **root (pelvis) frame** ``R_root`` of the robot now. Rotations are written in the 6-D
 form (the first two columns of the rotation matrix), which is continuous, unlike quaternions or Euler angles.
-Quaternions are (x, y, z, w). Joint positions are offsets from the default pose.
+Quaternions are (x, y, z, w). Joint positions are offsets from the default pose. ``a_{t−1}`` is the clipped action
+the policy commanded at the previous control step, before any action delay.
+
+In the root frame the robot's own tilt does not appear directly in the teacher's proprioception (the root's block is
+constant); the teacher sees it against the reference, through the goal orientations ``6d(q_rootᵀ q̂_b)``, and
+through the root height. The student's proprioception carries projected gravity.
 
 Teacher (oracle), per env, in this order (:class:`ObsLayout` holds the offsets):
 

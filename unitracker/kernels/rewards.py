@@ -171,7 +171,8 @@ def update_rewards(
         robot: :class:`unitracker.kernels.state.RobotState`.
         joint_q, joint_qd, joint_target_q: [E, 30], [E, 29], [E, 30].
         feet_force: Contact force per foot [N], world frame, shape [E, 2] of vec3.
-        action: The applied action of this step, shape [E, 23]; last_action: the one before.
+        action: The clipped action the policy commanded this step (before any delay), shape [E, 23];
+            last_action: the one before.
         done_reason: :class:`unitracker.kernels.terminations.DoneReason` bits of this step.
         reference: :class:`unitracker.kernels.reference.ReferenceBuffers` (frame 0 is compared).
         reward_terms: Out: weighted term values, shape [E, 11]; invalid envs get zeros.
