@@ -61,6 +61,7 @@ from unitracker.learn.runs import (
     perf_scalars,
     load_student,
     plain,
+    rank_checkpoint,
     progress,
     start_process,
     sweep_evaluator,
@@ -207,8 +208,7 @@ def main(args: Args) -> None:
     penalty_scale = args.curriculum.start if use_curriculum else 1.0
     start_iteration, wall_s = 0, 0.0
     if args.resume is not None:
-        resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
-        checkpoint = load_checkpoint(resume, layout=layout)
+        checkpoint = load_checkpoint(rank_checkpoint(args.resume, context.rank), layout=layout)
         if checkpoint.config["clips"] != clip_names:
             raise SystemExit(f"{args.resume} adapted to {checkpoint.config['clips']}, not {clip_names}")
         if record is not None and checkpoint.extra["student"]["digest"] != record["digest"]:
@@ -228,8 +228,7 @@ def main(args: Args) -> None:
         (run_dir / "config.json").write_text(json.dumps(run_config, indent=1))
 
     def save(iteration: int) -> None:
-        # Rank 0's file is the run's checkpoint; other ranks keep their own env state (their envs differ) beside it.
-        path = run_dir / ("checkpoint.pt" if context.rank == 0 else f"checkpoint.rank{context.rank}.pt")
+        path = rank_checkpoint(run_dir / "checkpoint.pt", context.rank)
         learner = ppo.state_dict() | ({} if ema is None else {"ema": ema.state_dict()})
         save_checkpoint(path, iteration=iteration, learner=learner, layout=layout, config=run_config,
                         extra={"env": env.state_dict(), "student": record, "wall_s": wall_s,

@@ -43,6 +43,7 @@ from unitracker.learn.runs import (
     perf_scalars,
     load_teacher,
     plain,
+    rank_checkpoint,
     progress,
     start_process,
     student_layout,
@@ -152,7 +153,7 @@ def main(args: Args) -> None:
     layout = student_layout(env.obs_layout, args.arch)
     start_iteration = 0
     if args.resume is not None:
-        checkpoint = load_checkpoint(args.resume, layout=layout)
+        checkpoint = load_checkpoint(rank_checkpoint(args.resume, context.rank), layout=layout)
         if checkpoint.extra["teacher_digest"] != teacher_digest:
             raise ValueError(f"{args.resume} was distilled from another teacher than {args.teacher}")
         dagger.load_state_dict(checkpoint.learner)
@@ -165,12 +166,11 @@ def main(args: Args) -> None:
         (run_dir / "config.json").write_text(json.dumps(run_config, indent=1))
 
     def save(iteration: int) -> None:
-        if context.is_main:
-            path = save_checkpoint(run_dir / "checkpoint.pt", iteration=iteration, learner=dagger.state_dict(),
-                                   layout=layout, config=run_config,
-                                   extra={"env": env.state_dict(), "teacher_digest": teacher_digest})
-            if args.keep_every > 0 and iteration % args.keep_every == 0:
-                keep_checkpoint(path, iteration)
+        path = save_checkpoint(rank_checkpoint(run_dir / "checkpoint.pt", context.rank), iteration=iteration,
+                               learner=dagger.state_dict(), layout=layout, config=run_config,
+                               extra={"env": env.state_dict(), "teacher_digest": teacher_digest})
+        if context.is_main and args.keep_every > 0 and iteration % args.keep_every == 0:
+            keep_checkpoint(path, iteration)
 
     evaluate = None
     if args.eval_every > 0 and context.is_main:

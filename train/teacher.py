@@ -36,6 +36,7 @@ from unitracker.learn.runs import (
     budget_exhausted,
     perf_scalars,
     plain,
+    rank_checkpoint,
     progress,
     start_process,
     sweep_evaluator,
@@ -117,8 +118,7 @@ def main(args: Args) -> None:
         if changed:
             log.print(f"the reward table differs from the one it was trained with: {', '.join(changed)}")
     if args.resume is not None:
-        resume = args.resume if context.rank == 0 else args.resume.with_name(f"checkpoint.rank{context.rank}.pt")
-        checkpoint = load_checkpoint(resume, layout=layout)
+        checkpoint = load_checkpoint(rank_checkpoint(args.resume, context.rank), layout=layout)
         ppo.load_state_dict(checkpoint.learner)
         if "env" in checkpoint.extra:
             env.load_state_dict(checkpoint.extra["env"])
@@ -132,15 +132,12 @@ def main(args: Args) -> None:
     if context.is_main:
         (args.run_dir / "config.json").write_text(json.dumps({"args": plain(args), "env": plain(config)}, indent=1))
 
-    def checkpoint_path(rank: int) -> Path:
-        # Rank 0's file is the run's checkpoint; other ranks keep their own env state (their envs differ) beside it.
-        return args.run_dir / ("checkpoint.pt" if rank == 0 else f"checkpoint.rank{rank}.pt")
-
     def save(iteration: int) -> None:
         run_config = {"args": plain(args), "env": plain(config)}
         learner, env_state = ppo.state_dict(), env.state_dict()
-        save_checkpoint(checkpoint_path(context.rank), iteration=iteration, learner=learner, layout=layout,
-                        config=run_config, extra={"env": env_state, "penalty_scale": penalty_scale})
+        save_checkpoint(rank_checkpoint(args.run_dir / "checkpoint.pt", context.rank), iteration=iteration,
+                        learner=learner, layout=layout, config=run_config,
+                        extra={"env": env_state, "penalty_scale": penalty_scale})
         if context.is_main:
             # The same learner without the env arrays (~44 kB per env): small enough to move between machines.
             save_checkpoint(args.run_dir / "portable.pt", iteration=iteration, learner=learner,

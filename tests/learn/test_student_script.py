@@ -129,6 +129,27 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert not torch.equal(raw["learner"]["network"]["decoder.0.weight"], network_after_two["decoder.0.weight"])
 
 
+def test_two_gloo_ranks_resume_each_from_its_own_checkpoint(tmp_path, teacher_module):
+    """Distil on 2 ranks for 1 iteration, then resume for 1 more: each rank writes and reads its own checkpoint (its
+    envs, sampler and draws are seeded per rank), and the ranks' networks stay bitwise equal."""
+    teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
+    run_dir = tmp_path / "mlp"
+    flags = [*TINY, "--arch", "mlp", "--mlp.hidden-dims", "32", "--teacher", str(teacher), "--run-dir", str(run_dir),
+             "--eval-every", "0"]
+    run_train("student.py", *flags, "--iterations", "1", processes=2, timeout=600)
+    first = [torch.load(run_dir / name, weights_only=True) for name in ("checkpoint.pt", "checkpoint.rank1.pt")]
+    seeds = [state["extra"]["env"]["sampler"]["config"]["seed"] for state in first]
+    assert seeds[0] != seeds[1]
+    resumed = run_train("student.py", *flags, "--iterations", "2", "--resume", str(run_dir / "checkpoint.pt"),
+                        processes=2, timeout=600)
+    assert "at iteration 1" in resumed.stdout
+    rank0, rank1 = (torch.load(run_dir / name, weights_only=True) for name in ("checkpoint.pt", "checkpoint.rank1.pt"))
+    assert rank0["iteration"] == rank1["iteration"] == 2
+    for key, value in rank0["learner"]["network"].items():
+        assert torch.equal(value, rank1["learner"]["network"][key]), key
+    assert not torch.equal(rank0["learner"]["network"]["mlp.0.weight"], first[0]["learner"]["network"]["mlp.0.weight"])
+
+
 def parse(student_module, *flags: str):
     import tyro
 

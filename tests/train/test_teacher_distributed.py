@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from scripts import run_train
 from unitracker.learn.checkpoint import load_checkpoint
 
-REPO = Path(__file__).resolve().parents[2]
 TINY = ["--device", "cpu", "--env-count", "4", "--iterations", "2", "--eval-every", "0", "--seed-count", "2",
         "--save-every", "1000", "--ppo.steps-per-env", "8", "--ppo.mini-batch-count", "2", "--ppo.epoch-count", "2",
         "--model.actor-hidden-dims", "32", "--model.critic-hidden-dims", "32"]
@@ -21,11 +18,7 @@ TINY = ["--device", "cpu", "--env-count", "4", "--iterations", "2", "--eval-ever
 def test_two_gloo_ranks_train_identical_networks_on_different_envs(tmp_path):
     """Run 2 iterations on 2 ranks: both end with bitwise equal networks (averaged gradients from one broadcast
     initialisation) while their envs, seeded per rank, differ."""
-    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-               str(REPO / "train" / "teacher.py"), *TINY, "--run-dir", str(tmp_path)]
-    result = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=600,
-                            env={**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"})
-    assert result.returncode == 0, result.stderr[-4000:]
+    run_train("teacher.py", *TINY, "--run-dir", str(tmp_path), processes=2, timeout=600)
     rank0, rank1 = (_load(tmp_path / name) for name in ("checkpoint.pt", "checkpoint.rank1.pt"))
     assert rank0.iteration == rank1.iteration == 2
     for key, value in rank0.learner["actor_critic"].items():

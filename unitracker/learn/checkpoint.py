@@ -75,7 +75,8 @@ def layout_digest(layout: Layout) -> str:
 
 def save_checkpoint(path: str | os.PathLike, *, iteration: int, learner: Mapping[str, Any], layout: Layout,
                     config: Any = None, extra: Mapping[str, Any] | None = None) -> Path:
-    """Write a checkpoint atomically (temporary file, fsync, ``os.replace``); with several processes, on rank 0 only.
+    """Write a checkpoint atomically (temporary file, fsync, ``os.replace``). With several processes each rank writes
+    its own file (:func:`unitracker.learn.runs.rank_checkpoint`).
 
     Args:
         path: Target file; its directory is created if missing.

@@ -24,6 +24,7 @@ __all__ = [
     "load_teacher",
     "plain",
     "progress",
+    "rank_checkpoint",
     "start_process",
     "student_layout",
     "sweep_evaluator",
@@ -175,6 +176,13 @@ class RolloutTally:
         self.terms.zero_()
         self.dones.zero_()
         return out
+
+
+def rank_checkpoint(path: Path, rank: int) -> Path:
+    """The checkpoint file of process ``rank`` for a run whose checkpoint is ``path``: rank 0's is the run's own;
+    every other rank keeps its own env, sampler and generator states (its envs differ) beside it, as
+    ``<stem>.rank<r>.pt``. A resume reads each rank's own."""
+    return path if rank == 0 else path.with_name(f"{path.stem}.rank{rank}{path.suffix}")
 
 
 def budget_exhausted(context, started: float, last_iteration_s: float, budget_s: float | None) -> bool:
