@@ -181,3 +181,29 @@ def test_averaging_refuses_checkpoints_of_different_runs_or_networks(tmp_path):
     two = _student_like(tmp_path / "h.pt", 40, torch.ones(2, 3), steps=7, student={"digest": "s1", "source": "b/s.pt"})
     assert load_checkpoint(average_checkpoints([one, two], tmp_path / "ok.pt"), layout=LAYOUT).extra["student"] == {
         "digest": "s1", "source": "b/s.pt"}
+
+
+def _adapted_like(path, iteration: int, weight: torch.Tensor, count: float):
+    """A checkpoint shaped like an adapted policy's: its normalisers' statistics inside ``actor_critic``."""
+    network = {"residual.0.weight": weight, "actor_normalizer.count": torch.tensor(count, dtype=torch.float64),
+               "actor_normalizer.mean_running": torch.full((3,), 30.3 + iteration, dtype=torch.float64),
+               "actor_normalizer.var_running": torch.full((3,), 1e6 * iteration, dtype=torch.float64)}
+    return save_checkpoint(path, iteration=iteration, learner={"actor_critic": network}, layout=LAYOUT,
+                           extra={"student": {"digest": "s1"}})
+
+
+def test_normalisers_inside_a_network_are_neither_halved_nor_averaged(tmp_path):
+    """An adapted policy's normaliser statistics keep float64 when shipped as float16 (a count of 49 M and a
+    variance of 1e6 would overflow it) and come from the last checkpoint when averaged; its weights do not."""
+    weights = [torch.randn(2, 3, generator=torch.Generator().manual_seed(seed)) for seed in range(2)]
+    paths = [_adapted_like(tmp_path / f"{it}.pt", it, w, 4096 * 24.0 * it) for it, w in zip((100, 200), weights)]
+    last = torch.load(paths[-1], weights_only=True)["learner"]["actor_critic"]
+    half = load_checkpoint(strip_checkpoint(paths[-1], tmp_path / "half.pt", half=True), layout=LAYOUT)
+    network = half.learner["actor_critic"]
+    assert network["residual.0.weight"].dtype == torch.float16
+    for name in ("actor_normalizer.count", "actor_normalizer.mean_running", "actor_normalizer.var_running"):
+        assert network[name].dtype == torch.float64 and torch.equal(network[name], last[name]), name
+    averaged = load_checkpoint(average_checkpoints(paths, tmp_path / "avg.pt"), layout=LAYOUT).learner["actor_critic"]
+    assert torch.allclose(averaged["residual.0.weight"], sum(weights) / 2, atol=1e-7, rtol=0)
+    for name in ("actor_normalizer.count", "actor_normalizer.mean_running", "actor_normalizer.var_running"):
+        assert torch.equal(averaged[name], last[name]), name

@@ -37,6 +37,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from unitracker.learn.normalizer import ObsNormalizer
+
 __all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointMismatchError", "average_checkpoints",
            "keep_checkpoint", "layout_digest", "load_checkpoint", "save_checkpoint", "strip_checkpoint"]
 
@@ -193,7 +195,7 @@ def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
             ``training_only`` encoder: its deployable loader accepts their absence).
         half: Store the networks' floating-point weights as float16 (half the file; ``load_state_dict`` casts them
             back to the module's float32, so the policy acts with weights rounded to 11 significant bits). The
-            normalisers keep their precision.
+            normalisers keep their precision, also those inside a network (an adapted policy's).
         ema: Ship the moving average of the weights kept in training (a student's, ``DAggerConfig.ema_decay``; an
             adapted policy's decoder, ``train/adapt.py --ema-decay``) in their place, with ``extra["ema"]`` holding
             its decay and the updates averaged.
@@ -224,7 +226,8 @@ def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathL
     training, single checkpoints a few iterations apart can differ by several clips of success while the loss barely
     moves, and their mean is a point between them that is often better than each (measured in
     ``docs/results/README.md``). Every floating-point network weight is averaged (in float64, then cast back; one
-    source comes back unchanged); the normalisers, iteration, config and extra come from the last source, and
+    source comes back unchanged); the normalisers (also those inside a network), iteration, config and extra come
+    from the last source, and
     ``extra["averaged_iterations"]`` lists the sources' iterations.
 
     Raises:
@@ -254,10 +257,10 @@ def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathL
         for name, value in learner[key].items():
             if any(network[name].shape != value.shape for network in networks):
                 raise ValueError(f"the checkpoints' {key} differ at {name!r}: not one architecture")
-            if value.is_floating_point():
+            if value.is_floating_point() and not _is_statistic(name):
                 mean = sum(network[name].double() for network in networks) / len(networks)
                 averaged[name] = mean.to(value.dtype)
-            elif all(torch.equal(network[name], value) for network in networks):
+            elif _is_statistic(name) or all(torch.equal(network[name], value) for network in networks):
                 averaged[name] = value
             else:
                 raise ValueError(f"the checkpoints' {key} differ in the non-float entry {name!r}")
@@ -282,12 +285,18 @@ def _write_inference(state: dict[str, Any], source: Path, target: str | os.PathL
     if half:
         for key in _NETWORKS:
             if key in learner:
-                learner[key] = {k: v.half() if v.is_floating_point() else v for k, v in learner[key].items()}
+                learner[key] = {k: v.half() if v.is_floating_point() and not _is_statistic(k) else v
+                                for k, v in learner[key].items()}
     if not learner.keys() - {"normalizers"}:
         raise ValueError(f"{source} holds no networks (learner entries {sorted(state['learner'])})")
     return save_checkpoint(target, iteration=state["iteration"], learner=learner,
                            layout=state["layout"], config=_decode(state["config"]),
                            extra={k: v for k, v in _decode(state["extra"]).items() if k in INFERENCE_EXTRA})
+
+
+def _is_statistic(name: str) -> bool:
+    """Whether a network entry is a normaliser's statistic (an adapted policy keeps its normalisers in its module)."""
+    return name.rsplit(".", 1)[-1] in ObsNormalizer.STATISTICS
 
 
 def _frozen(state: dict[str, Any]) -> tuple[Any, Any]:

@@ -38,9 +38,12 @@ class ObsNormalizer(nn.Module):
         std: float32 ``sqrt(var_running + epsilon)`` (non-persistent buffer).
     """
 
+    STATISTICS = ("count", "mean_running", "var_running")
+    """Names of the persistent statistics: float64, never rounded or averaged with network weights."""
+
     def __init__(self, feature_dim: int, *, clip: float | None = 5.0, epsilon: float = 1e-2,
                  device: torch.device | str = "cpu") -> None:
-        """An empty normaliser (identity up to clipping until the first update)."""
+        """An empty normaliser: ``x / sqrt(1 + epsilon)``, clipped, until the first update."""
         super().__init__()
         self.feature_dim = feature_dim
         self.clip = clip

@@ -10,19 +10,18 @@ exp(log pi(a|s) - log pi_old(a|s))`` and ``A`` the advantages (normalised over t
                             + c_v · max((V - R)², (V_old + clip(V - V_old, -eps_v, eps_v) - R)²)
                             - c_e · H(pi) ]
 
-followed by gradient averaging over the processes, global gradient-norm clipping and an Adam step. With
-``desired_kl`` set, the learning rate follows the mini-batch's mean ``KL(pi_old || pi)`` (averaged over the
-processes) before the step: divided by 1.5 above ``2 · desired_kl``, multiplied by 1.5 below ``desired_kl / 2``,
-kept in ``[learning_rate_min, learning_rate_max]``.
+followed by gradient averaging over the processes, gradient-norm clipping (the critic's and the policy's parameters each
+to their own norm) and an Adam step. With ``desired_kl`` set, the learning rate follows the mini-batch's mean
+``KL(pi_old || pi)`` (averaged over the processes) before the step: divided by 1.5 above ``2 · desired_kl``, multiplied
+by 1.5 below ``desired_kl / 2``, kept in ``[learning_rate_min, learning_rate_max]``.
 
 Invalid transitions (``info["valid"]`` false) are excluded from every loss, count and statistic, and from the
 normaliser; their stored inputs are replaced by neutral values before the forward pass, so whatever they hold (NaN
-included) cannot reach a gradient through ``0 · NaN``. The normalisers are frozen during a rollout and folded
-forward with its valid observations at the end of :meth:`PPO.update`, so the stored log-probabilities and values
-stay those of the networks' actual inputs (the first rollout sees the empty normaliser: identity up to clipping).
-Neither the rollout loop nor the PPO epochs sync with the host: the learning rate is a tensor on the device, its
-schedule runs there and the fused Adam step reads it there. :meth:`PPO.update` syncs once, at the end, for its
-statistics.
+included) cannot reach a gradient through ``0 · NaN``. The normalisers are frozen during a rollout and folded forward
+with its valid observations at the end of :meth:`PPO.update`, so the stored log-probabilities and values stay those of
+the networks' actual inputs (the first rollout sees the empty normaliser: ``x / sqrt(1 + epsilon)``, clipped). Neither
+the rollout loop nor the PPO epochs sync with the host: the learning rate is a tensor on the device, its schedule runs
+there and the fused Adam step reads it there. :meth:`PPO.update` syncs once, at the end, for its statistics.
 """
 
 from __future__ import annotations
