@@ -124,6 +124,7 @@ def main(args: Args) -> None:
             env.load_state_dict(checkpoint.extra["env"])
         else:  # a portable checkpoint: the learner and the sampler continue, the envs start afresh
             env.sampler.load_state_dict(checkpoint.extra["sampler"])
+            ppo.restart_episodes()
             log.print("portable checkpoint: envs start afresh")
         start_iteration, penalty_scale = checkpoint.iteration, float(checkpoint.extra["penalty_scale"])
         log.print(f"resumed {args.resume} at iteration {start_iteration}")

@@ -48,8 +48,11 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     for key, value in split.learner["actor_critic"].items():
         assert torch.equal(value, portable.learner["actor_critic"][key]), key
     module.main(_args(module, tmp_path / "from_portable", 3, resume=tmp_path / "split" / "portable.pt"))
-    assert load_checkpoint(tmp_path / "from_portable" / "checkpoint.pt", layout=straight.layout,
-                           restore_global_rng=False).iteration == 3
+    from_portable = load_checkpoint(tmp_path / "from_portable" / "checkpoint.pt", layout=straight.layout,
+                                    restore_global_rng=False)
+    assert from_portable.iteration == 3
+    # Its envs started afresh, so no episode in progress is older than the one iteration (8 steps) it ran.
+    assert split.learner["episode_length"].max() > 8 >= from_portable.learner["episode_length"].max()
 
     # Stripped for shipping: loads as the same teacher, is smaller, and holds nothing to resume from.
     from unitracker.kernels.observations import ObsLayout

@@ -410,6 +410,12 @@ class PPO:
 
     # Checkpoint state ------------------------------------------------------------------------------------------
 
+    def restart_episodes(self) -> None:
+        """Forget the episodes in progress, whose envs have started afresh (a resume without the env state): their
+        returns and lengths would otherwise run on into the new episodes' statistics."""
+        self._episode_return.zero_()
+        self._episode_length.zero_()
+
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue bitwise: networks, optimiser, normalisers, generator, schedule, episodes."""
         return {
