@@ -68,7 +68,8 @@ def test_graph_step_equals_eager_step(device):
 
 
 def test_masked_reset_changes_only_selected_worlds(device):
-    """Reset worlds 1 and 3 of 4 mid-run: they take the new state; worlds 0 and 2 equal an untouched run bitwise."""
+    """Reset worlds 1 and 3 of 4 mid-run: they take the new state and drop their feet's contact force reading; worlds
+    0 and 2 equal an untouched run bitwise."""
     config = SimConfig(world_count=4, gain_scale=STIFF)
     reset_run, clean_run = Simulator(config, device=device), Simulator(config, device=device)
     for sim in (reset_run, clean_run):
@@ -81,9 +82,14 @@ def test_masked_reset_changes_only_selected_worlds(device):
     new_q[:, 2] = 0.9
     new_qd = np.zeros((4, 29), dtype=np.float32)
     new_qd[:, 0] = 0.5
+    feet_force = reset_run.feet_force.numpy().reshape(4, -1, 3).copy()
+    assert np.all(np.abs(feet_force).sum(axis=(1, 2)) > 0.0)  # all four stand on the ground
     reset_run.reset_worlds(mask, wp.array(new_q, device=device), wp.array(new_qd, device=device))
 
     after = _snapshot(reset_run)
+    feet_after = reset_run.feet_force.numpy().reshape(4, -1, 3)
+    assert np.all(feet_after[[1, 3]] == 0.0)  # the old contact reading goes with the old state
+    np.testing.assert_array_equal(feet_after[[0, 2]], feet_force[[0, 2]])
     joint_q = after["joint_q"].reshape(4, 30)
     np.testing.assert_array_equal(joint_q[[1, 3]], new_q[[1, 3]])
     np.testing.assert_allclose(after["body_q"].reshape(4, 30, 7)[[1, 3], 0, 2], 0.9, atol=1e-6)

@@ -40,6 +40,7 @@ def _masked_reset(
     joint_target_q_out: wp.array2d[float],
     articulation_mask_out: wp.array[wp.bool],
     solver_world_mask_out: wp.array[wp.bool],
+    feet_force_out: wp.array2d[wp.vec3],
 ):
     world, k = wp.tid()
     selected = world_mask_in[world]
@@ -48,6 +49,8 @@ def _masked_reset(
         solver_world_mask_out[world] = selected
     if not selected:
         return
+    if k < feet_force_out.shape[1]:
+        feet_force_out[world, k] = wp.vec3(0.0)
     if k < joint_q_out.shape[1]:
         joint_q_out[world, k] = joint_q_in[world, k]
         if k >= ROOT_COORD_COUNT:
@@ -168,8 +171,9 @@ class Simulator:
         """Set the selected worlds to the given joint state and clear their solver buffers.
 
         Unselected worlds are left bitwise unchanged. The selected worlds get ``joint_q``/``joint_qd``, PD targets
-        equal to their new joint positions, body poses by forward kinematics, and zeroed MuJoCo warm-start, applied
-        forces, controls and activations. Only Warp launches: safe to record in a graph.
+        equal to their new joint positions, body poses by forward kinematics, zeroed MuJoCo warm-start, applied
+        forces, controls and activations, and a zero feet contact force until the next step measures one. Only Warp
+        launches: safe to record in a graph.
 
         Args:
             world_mask: Worlds to reset, shape [world_count], bool.
@@ -185,7 +189,8 @@ class Simulator:
             _masked_reset, dim=(n, max(nq, nqd)),
             inputs=[world_mask, joint_q, joint_qd],
             outputs=[self.state.joint_q.reshape((n, nq)), self.state.joint_qd.reshape((n, nqd)),
-                     self.control.joint_target_q.reshape((n, nq)), self._articulation_mask, self._solver_world_mask],
+                     self.control.joint_target_q.reshape((n, nq)), self._articulation_mask, self._solver_world_mask,
+                     self.feet_force.reshape((n, self.feet_force.shape[0] // n))],
             device=self.device,
         )
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self._articulation_mask)
