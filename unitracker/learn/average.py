@@ -4,7 +4,9 @@ After each optimiser iteration the average moves towards the weights by ``max(1 
 iterations averaged so far: the plain mean of the first ``1 / (1 - decay)`` iterates, exponential after that (the
 start is not biased towards the initial weights). Non-float entries of the state dict (counters) are copied. The
 average never acts in training; it is what is evaluated and shipped, often steadier than the last iterate when the
-updates are noisy (DAgger's labels, PPO's advantages; measured in ``docs/results/README.md``).
+updates are noisy (DAgger's labels, PPO's advantages; measured in ``docs/results/README.md``). It is deployed with
+the current observation normaliser, whose statistics the earlier iterates in it were trained under only in part;
+late in training, when an average is taken, they move little.
 """
 
 from __future__ import annotations
