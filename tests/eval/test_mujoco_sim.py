@@ -233,6 +233,12 @@ def test_loop_plays_a_clip_end_to_end(onnx_policy, clips):
     tracker = MujocoTracker(onnx_policy)
     tracker.reset(clips[0])
     assert tracker.keypoint_distance() < 1e-6, "reference state initialisation starts on the reference"
+    for _ in range(3):  # the body poses the metrics read are those of the state after the step, not 5 ms before it
+        tracker.step()
+        np.testing.assert_allclose(tracker.data.xpos[1], tracker.data.qpos[:3], atol=1e-9)
+    tracker.data.qvel[8] = np.nan  # MuJoCo resets such a state to its default pose, finite, and says so
+    tracker.step()
+    assert np.isfinite(tracker.data.qvel).all() and tracker.failure() == "nonfinite"
 
 
 def test_clip_and_rate_errors(onnx_policy, clips, contract):

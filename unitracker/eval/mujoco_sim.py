@@ -266,6 +266,9 @@ class MujocoTracker:
         self.data.ctrl[:] = target[0]
         for _ in range(self.decimation):
             mujoco.mj_step(self.model, self.data)
+        # mj_step leaves the body poses (xpos, xquat) at the state before its integration, 5 ms behind qpos; the
+        # metrics, the termination and Newton's body state are of the state now.
+        mujoco.mj_kinematics(self.model, self.data)
         self.time += self._control_dt
         self.reference_now = self.reference.frames(np.array([self.time]))
         self.builder.push(self._proprio())
@@ -277,8 +280,11 @@ class MujocoTracker:
         import mujoco
 
         d = self.data
+        # On a non-finite state MuJoCo resets the data to its default pose and raises one of these warnings.
+        warning = mujoco.mjtWarning
+        diverged = (warning.mjWARN_BADQACC, warning.mjWARN_BADQPOS, warning.mjWARN_BADQVEL)
         if (not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
-                or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0):
+                or any(d.warning[kind].number > 0 for kind in diverged)):
             return "nonfinite"
         c = self.config
         gravity = projected_gravity(d.qpos[[4, 5, 6, 3]])
