@@ -87,7 +87,7 @@ def main(args: Args) -> None:
     from unitracker.eval.metrics import summarize
     from unitracker.eval.policies import policy_from_checkpoint
     from unitracker.eval.report import summary_line, write_report
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep, trained_env_config
     from unitracker.export.rollout import EnvRecorder
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
@@ -104,7 +104,7 @@ def main(args: Args) -> None:
 
     library = MotionLibrary.from_clips(clips, device=args.device)
     env_count = min(args.env_count, len(clips))
-    config = evaluation_config(teacher_env_config(env_count), env_count,
+    config = evaluation_config(trained_env_config(teacher_env_config(env_count), checkpoint), env_count,
                                max_frames=int(library.clip_frame_count.numpy().max()))
     env = TrackingEnv(config, library, device=args.device)
     clip_indices = list(range(len(clips)))

@@ -56,7 +56,7 @@ def main(args: Args) -> None:
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.eval.policies import policy_from_checkpoint
     from unitracker.eval.report import summary_line, write_report
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep, trained_env_config
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
@@ -69,8 +69,10 @@ def main(args: Args) -> None:
     library = MotionLibrary.from_clips(clips, device=args.device)
     env_count = min(args.env_count, len(clips))
     max_frames = int(library.clip_frame_count.numpy().max())
-    config = evaluation_config(teacher_env_config(env_count), env_count, max_frames=max_frames,
-                               noise_level=args.noise_level)
+    base = teacher_env_config(env_count)
+    if args.policy != "replay" and args.checkpoint is not None:
+        base = trained_env_config(base, args.checkpoint)  # its windows (an ablation's), gains and action scale
+    config = evaluation_config(base, env_count, max_frames=max_frames, noise_level=args.noise_level)
     env = TrackingEnv(config, library, device=args.device)
     if args.policy == "replay":
         policy, name = reference_replay_policy(env), "PD replay"

@@ -29,7 +29,7 @@ class Args:
     device: str = "cpu"
     """Warp and torch device."""
     gain_scale: float = 1.0
-    """PD gain multiplier (the PD replay stands only with stiff gains, e.g. 10)."""
+    """PD gain multiplier of the PD replay (it stands only with stiff gains, e.g. 10); a checkpoint uses its own."""
     seed_count: int = 25
     """Generator seeds per family of the procedural dataset."""
     real: bool = False
@@ -39,7 +39,7 @@ class Args:
 def main(args: Args) -> None:
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.eval.policies import policy_from_checkpoint
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep, trained_env_config
     from unitracker.export.rollout import EnvRecorder
     from unitracker.motion.dataset import DatasetConfig, default_dataset
     from unitracker.motion.library import MotionLibrary
@@ -53,8 +53,10 @@ def main(args: Args) -> None:
         raise SystemExit(f"unknown clips {e.args[0]}; see python train/dataset.py list") from None
     library = MotionLibrary.from_clips(clips, device=args.device)
     max_frames = int(library.clip_frame_count.numpy().max())
-    config = evaluation_config(teacher_env_config(len(clips), gain_scale=args.gain_scale), len(clips),
-                               max_frames=max_frames)
+    base = teacher_env_config(len(clips), gain_scale=args.gain_scale)
+    if args.checkpoint is not None:
+        base = trained_env_config(base, args.checkpoint)
+    config = evaluation_config(base, len(clips), max_frames=max_frames)
     env = TrackingEnv(config, library, device=args.device)
     policy = reference_replay_policy(env) if args.checkpoint is None else policy_from_checkpoint(args.checkpoint, env)
     recorder = EnvRecorder(args.out, len(clips), list(library.clip_names))

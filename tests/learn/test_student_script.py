@@ -174,6 +174,7 @@ def test_a_resumed_run_continues_bitwise(tmp_path, teacher_module, student_modul
 
 
 def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
+    """An MLP student with a future window of 1 trains, and the evaluator scores it with that window."""
     teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
     run_dir = tmp_path / "mlp"
     student_module.main(parse(student_module, *TINY, "--arch", "mlp", "--mlp.hidden-dims", "32", "--future-count",
@@ -184,6 +185,11 @@ def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
     assert raw["layout"]["arch"] == "mlp" and layout["future_count"] == 1
     assert raw["learner"]["network"]["mlp.0.weight"].shape[1] == layout["student"]
     assert "teacher" not in {key.split(".")[0] for key in raw["learner"]["normalizers"]}
+    # The evaluator builds its env with the checkpoint's windows (an ablation's future window of 1, not 5).
+    scored = run_train("evaluate.py", "--checkpoint", str(run_dir / "checkpoint.pt"), "--device", "cpu", "--split",
+                       "train", "--families", "idle_sway", "--seed-count", "1", "--env-count", "2", "--out-dir",
+                       str(tmp_path / "eval"))
+    assert json.loads(scored.stdout.splitlines()[-1])["clips"] >= 1
 
 
 def test_each_ablation_is_one_command_with_its_own_run_dir(student_module):

@@ -17,7 +17,7 @@ from unitracker.env.config import EnvConfig, RandomizationConfig
 from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
 from unitracker.kernels.terminations import failure_name
 
-__all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
+__all__ = ["evaluation_config", "reference_replay_policy", "sweep", "trained_env_config"]
 
 Policy = Callable[[dict], "object"]
 """Maps the env's observation dict to actions, a [E, 23] torch tensor."""
@@ -33,6 +33,23 @@ def evaluation_config(base: EnvConfig, env_count: int, *, max_frames: int, noise
         obs=dataclasses.replace(base.obs, noise_level=noise_level),
         termination=dataclasses.replace(base.termination, early_termination=True, max_episode_steps=max_frames + 1),
         auto_reset=False,
+    )
+
+
+def trained_env_config(base: EnvConfig, checkpoint) -> EnvConfig:
+    """``base`` with the settings a checkpoint's policy was trained with that decide what it observes and what its
+    actions do: the history and future windows, the PD gain scale, the action clip and scale. The rest (rewards,
+    randomisation, sampling) does not reach a deterministic evaluation."""
+    import torch
+
+    env = torch.load(checkpoint, map_location="cpu", weights_only=True)["config"]["env"]
+    return dataclasses.replace(
+        base,
+        obs=dataclasses.replace(base.obs, history_length=env["obs"]["history_length"]),
+        reference=dataclasses.replace(base.reference, future_count=env["reference"]["future_count"]),
+        sim=dataclasses.replace(base.sim, gain_scale=env["sim"]["gain_scale"]),
+        action=dataclasses.replace(base.action, clip=env["action"]["clip"],
+                                   scale_multiplier=env["action"]["scale_multiplier"]),
     )
 
 
