@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from unitracker import robot
 from unitracker.env import TrackingEnv, teacher_env_config
+from unitracker.eval.metrics import summarize
 from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
 from unitracker.motion.library import MotionLibrary
 
@@ -34,3 +37,26 @@ def test_a_folding_robot_fails_and_the_sweep_names_the_failure(env_clips, device
         assert sum(clip.keypoint_error_mm) / len(clip.keypoint_error_mm) == pytest.approx(clip.mpkpe_mm, rel=1e-9)
         for distance, offset in zip(clip.keypoint_error_mm, clip.keypoint_offset_mm):
             assert sum(o * o for o in offset) ** 0.5 <= distance + 1e-9
+
+
+def test_a_diverged_clip_ends_nonfinite_with_finite_metrics(env_clips, device):
+    """NaN in env 1's joint velocities at step 5: its clip fails as non-finite after the 5 frames before it, its
+    metrics and the pooled summary stay finite, and env 0's clip is untouched."""
+    library = MotionLibrary.from_clips(env_clips[:2], device=device)
+    env = TrackingEnv(evaluation_config(teacher_env_config(2, gain_scale=10.0), 2, max_frames=200), library,
+                      device=device)
+    replay, joint_qd, calls = reference_replay_policy(env), env.sim.torch_views().joint_qd, []
+
+    def diverging(obs):
+        calls.append(None)
+        if len(calls) == 5:
+            joint_qd[1, 8] = float("nan")
+        return replay(obs)
+
+    clean = sweep(env, [0, 1], replay)
+    steady, diverged = sweep(env, [0, 1], diverging)
+    assert diverged.failure == "nonfinite" and not diverged.success and diverged.frames_tracked == 5
+    assert steady == clean[0]
+    pooled = summarize([steady, diverged])
+    assert all(math.isfinite(v) for v in (diverged.mpkpe_mm, diverged.vel_dist, diverged.acc_dist, pooled.mpkpe_mm,
+                                          pooled.vel_dist, pooled.acc_dist))

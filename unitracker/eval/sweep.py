@@ -1,8 +1,9 @@
 """Deterministic evaluation sweeps: every clip of a split played from its first frame, no randomisation or noise.
 
-Clips are played in batches of up to ``env_count`` envs, env ``i`` of a batch on clip ``i``. Each env is read
-from its reset (frame 0) until its first done: a failure ends it as failed; reaching the clip's last frame ends
-it as tracked. The frames read feed :func:`unitracker.eval.metrics.evaluate_clip`.
+Clips are played in batches of up to ``env_count`` envs, env ``i`` of a batch on clip ``i``. Each env is read from
+its reset (frame 0) until its first done: a failure ends it as failed (a non-finite state's frame is left out, so
+one diverged clip cannot turn the pooled metrics into NaN); reaching the clip's last frame ends it as tracked. The
+frames read feed :func:`unitracker.eval.metrics.evaluate_clip`.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ import numpy as np
 from unitracker import robot
 from unitracker.env.config import EnvConfig, RandomizationConfig
 from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
-from unitracker.kernels.terminations import failure_name
+from unitracker.kernels.terminations import DoneReason, failure_name
 
 __all__ = ["evaluation_config", "reference_replay_policy", "sweep", "trained_env_config"]
+
+_INVALID = int(DoneReason.NONFINITE | DoneReason.OVERFLOW)
 
 Policy = Callable[[dict], "object"]
 """Maps the env's observation dict to actions, a [E, 23] torch tensor."""
@@ -103,6 +106,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         failure = [""] * len(batch)
         ended_at = np.full(len(batch), -1)
         horizon = int(max(frame_counts[c] for c in batch))
+        last_frame = np.full(len(batch), horizon - 1)
 
         # The reference's current frame (window slot 0) is sliced before it is copied to the host, not after.
         reference_now = (reference.ref_body_pos_w[:, 0], reference.ref_body_quat_w[:, 0, 0],
@@ -129,13 +133,14 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                 newly = (ended_at < 0) & (reasons != 0)
                 for i in np.flatnonzero(newly):
                     failure[i] = failure_name(int(reasons[i]))
+                    # A non-finite or overflowed state is not a pose to measure: the clip ends on the frame before.
+                    last_frame[i] = step - 1 if reasons[i] & _INVALID else step
                 ended_at[newly] = step
                 if np.all(ended_at >= 0):
                     break
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # [env, frame, ...]
         for i, clip in enumerate(batch):
-            frames = int(ended_at[i] + 1) if ended_at[i] >= 0 else horizon
-            frames = min(frames, int(frame_counts[clip]))
+            frames = min(int(last_frame[i]) + 1, int(frame_counts[clip]))
             results[clip] = evaluate_clip(
                 library.clip_names[clip], body_pos_w=stacked["body"][i, :frames],
                 ref_body_pos_w=stacked["ref_body"][i, :frames], joint_vel=stacked["joint_vel"][i, :frames],
