@@ -1,6 +1,7 @@
 """Export a deployable policy to ONNX, with its observation and actuation contract in the file.
 
     python train/export.py --checkpoint runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt
+    python train/export.py --checkpoint runs/adapt/<run>/checkpoint.pt --out out/adapted.onnx   # student + residual
     python train/export.py --module runs/student/student_module.pt --out out/policy.onnx
     python train/export.py --random-hidden 1024 512 256 --out out/random.onnx     # pipeline and timing checks
 
@@ -27,8 +28,9 @@ import tyro
 @dataclass(frozen=True)
 class Args:
     checkpoint: Path | None = None
-    """A ``train/student.py`` checkpoint: the deployed student (prior mean for the CVAE) with the windows, gains and
-    action settings of its training env (the flags below are then ignored)."""
+    """A ``train/student.py`` checkpoint (the deployed student: prior mean for the CVAE) or a ``train/adapt.py`` one
+    (the student plus its residual decoder, ``a + ã``; both read the deployable observation only), with the windows,
+    gains and action settings of its training env (the flags below are then ignored)."""
     module: Path | None = None
     """The student as a torch file: TorchScript (``torch.jit.save``) or a whole pickled ``nn.Module``
     (``torch.save(module)``; only load files you trust). Its ``forward(obs [N, D]) -> action [N, 23]`` holds the
@@ -114,7 +116,12 @@ def main(args: Args) -> None:
 
         layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), args.history_length,
                            args.future_count)
-        policy = load_student(args.checkpoint, layout, "cpu")
+        if "adapt" in torch.load(args.checkpoint, map_location="cpu", weights_only=True)["layout"]:
+            from unitracker.learn.residual import load_adapted
+
+            policy = load_adapted(args.checkpoint, layout, "cpu")
+        else:
+            policy = load_student(args.checkpoint, layout, "cpu")
     elif args.module is not None:
         policy = load_module(args.module)
     elif args.random_hidden:

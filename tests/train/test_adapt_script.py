@@ -114,6 +114,10 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     for name, value in b["learner"]["actor_critic"].items():
         assert torch.equal(played[name], average["weights"].get(name, value)), name
     assert not torch.equal(played["residual.0.weight"], b["learner"]["actor_critic"]["residual.0.weight"])
+    # The adapted policy (student + residual) exports to ONNX like a student, parity-checked against torch.
+    exported = run_train("export.py", "--checkpoint", str(shipped), "--out", str(tmp_path / "adapted.onnx"),
+                         "--check-count", "16")
+    assert json.loads(exported.stdout.splitlines()[-1])["parity_max_abs"] <= 1e-5
 
     with pytest.raises(SystemExit, match="another student"):
         other = tmp_path / "other_student.pt"
