@@ -4,7 +4,8 @@
     python train/export_usd.py --checkpoint runs/teacher/checkpoint.pt --clips proc/march/002 --device cuda
 
 Every clip starts from its first frame; the rollout holds one time sample per control step (50 Hz) until the
-clip's end or its first failure. Opens in usdview, Omniverse or Blender.
+longest clip's end. A robot that failed plays on, and a shorter clip's ghost holds its last frame. Opens in usdview,
+Omniverse or Blender.
 """
 
 from __future__ import annotations

@@ -110,7 +110,7 @@ def main(args: Args) -> None:
     seconds = time.perf_counter() - start
     metrics = [r.metrics for r in rollouts]
     print(format_clip_table(rollouts))
-    steps = sum(r.metrics.frames_tracked for r in rollouts)
+    steps = sum(len(r.step_ms) for r in rollouts)
     print(f"played {steps} control steps in {seconds:.1f} s ({steps / seconds:.0f} steps/s, "
           f"{steps / seconds / policy.contract.control_rate_hz:.1f}x real time)")
 

@@ -1,8 +1,8 @@
 """Tracking metrics of the paper (SR, MPKPE, Vel-Dist, Acc-Dist) as pure functions of NumPy arrays.
 
-A clip is evaluated by playing it from its first frame; the rollout records, for each of the ``T`` control steps
-it lasted (one per reference frame at the clip's ``fps``), the robot's keypoint (body) positions and joint
-velocities next to the reference's. Definitions, per clip:
+A clip is evaluated by playing it from its first frame; the rollout records, for each of the ``T`` frames it lasted
+(the reset frame and one per control step after it, one per reference frame at the clip's ``fps``), the robot's
+keypoint (body) positions and joint velocities next to the reference's. Definitions, per clip:
 
 * success: the rollout reached the clip's last frame (``T`` equals the clip's frame count) with no failure
   termination. A time-out at the clip's end is a success, a failure termination on the last frame is not;
@@ -170,7 +170,7 @@ class ClipMetrics:
     frame_count: int
     """Frames of the clip."""
     frames_tracked: int
-    """Control steps the rollout lasted (``T``)."""
+    """Frames the rollout lasted (``T``): the reset frame, then one per control step."""
     success: bool
     """Tracked to the last frame without a failure termination."""
     mpkpe_mm: float

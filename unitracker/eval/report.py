@@ -19,7 +19,8 @@ KEYPOINT_COLUMNS = ("keypoint", "error_mm", "offset_forward_mm", "offset_left_mm
 
 
 def summary_line(metrics: list[ClipMetrics]) -> dict:
-    """``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips"}`` over all clips (NaN as None)."""
+    """``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "mpkpe_local_mm", "clips"}`` over all clips (NaN as
+    None)."""
     out = summarize(metrics).to_dict()
     out["clips"] = len(metrics)
     return out
@@ -29,7 +30,8 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
     """Write ``clips.csv``, ``summary.json``, ``summary.png`` and (when the clips carry them) ``keypoints.csv``
     under ``out_dir``.
 
-    ``summary.json`` holds the metrics over all clips and over the successful ones, the count of each failure
+    ``summary.json`` holds the metrics over all clips and over the successful ones (whose ``success_rate`` is still
+    that of all clips), the count of each failure
     termination (``{"tracking": 3, "fall": 1}``) and the metrics per family. ``keypoints.csv``: per keypoint,
     the mean distance and the mean signed offset (forward, left, up, in the reference's heading frame) over every
     tracked frame, in mm.

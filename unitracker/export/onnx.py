@@ -13,8 +13,8 @@ Metadata (``metadata_props``, every value JSON): the format version, the joint o
 the full 29, the locked 6), the body order, the default pose, the PD gains ``kp``/``kd``, the armature and the
 effort limits per joint, the action scale and clip, the control and physics rates, the quaternion and velocity
 conventions, the observation layout (:func:`observation_layout`) and its SHA-256 hash. :func:`load_policy_onnx`
-checks all of it against this code (joint order, rates, layout hash) before it runs anything, and a robot
-controller can build its whole PD loop from it without unitracker.
+checks the format version, the joint and body orders, the rates, the per-joint tables and the layout hash against
+this code before it runs anything, and a robot controller can build its whole PD loop from it without unitracker.
 """
 
 from __future__ import annotations
