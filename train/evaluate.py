@@ -62,6 +62,11 @@ def main(args: Args) -> None:
 
     torch.set_flush_denormal(True)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
+    if args.checkpoint is not None:
+        trained = (torch.load(args.checkpoint, map_location="cpu", weights_only=True)["config"] or {}).get("args", {})
+        if trained.get("seed_count", args.seed_count) != args.seed_count:
+            print(f"warning: {args.checkpoint} was trained with --seed-count {trained['seed_count']}; with "
+                  f"{args.seed_count} the split is another, and clips it trained on can be in this {args.split} split")
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, families=args.families, real=args.real))
     clips = dataset.split_clips(Split(args.split))
     if not clips:
