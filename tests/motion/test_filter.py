@@ -39,6 +39,7 @@ DROPPED = {
     "CMU/sitting_down_02": "interaction",
     "walk_upstairs_01": "terrain",
     "KIT/push_cart": "interaction",
+    "BMLmovi/pick_up_02": "interaction",
 }
 
 

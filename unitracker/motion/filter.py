@@ -32,7 +32,7 @@ DEFAULT_EXCLUSION_KEYWORDS: tuple[tuple[str, str], ...] = (
     (r"\w*box(es)?|objs?|objects?|props?|\w*balls?|cups?|bottles?|doors?|suitcases?", "object"),
     (r"chairs?|tables?|desks?|sofas?|couch|bench(es)?|beds?|stools?|shel(f|ves)", "furniture"),
     # Interactions with an object or a support.
-    (r"carry(ing)?|carries|carried|lift(s|ing|ed)?|push(es|ing|ed)?|pull(s|ing|ed)?|pick(ing|ed|up)", "interaction"),
+    (r"carry(ing)?|carries|carried|lift(s|ing|ed)?|push(es|ing|ed)?|pull(s|ing|ed)?|pick(s|ing|ed|up)?", "interaction"),
     (r"sit(s|ting)?|sat|seated|lean(s|ing|ed)?|grab(s|bing|bed)?|throw(s|ing|n)?|catch(es|ing)?", "interaction"),
     # Non-flat terrain and climbing.
     (r"stairs?|stairway|staircase|upstairs|downstairs|ladders?|slopes?|ramps?|hills?", "terrain"),

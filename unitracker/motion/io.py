@@ -215,7 +215,8 @@ def _clip_from_arrays(arrays, fmt: FileFormat, origin: str, name: str, **tags) -
 
 
 def _check_length(frame_count: int, config: ValidationConfig, origin: str) -> None:
-    """The minimum length applies to the file's own frames, before resampling (and FK needs two frames)."""
+    """The minimum length applies to the file's own frames, before resampling (and FK needs two frames); the clip
+    resampled to the control rate is validated again, so a short high-rate file can fail there."""
     if frame_count < max(2, config.min_frame_count):
         raise MotionFileError(f"{origin}: {frame_count} frames, shorter than the minimum of "
                               f"{max(2, config.min_frame_count)}")
@@ -408,7 +409,8 @@ def save_clip(clip: MotionClip, path: str | Path, *, file_format: FileFormat = F
         clip: The clip, in unitracker's conventions.
         path: Destination; written exactly there (no extension is added).
         file_format: ``UNITRACKER`` (float64, with names and tags), ``MJLAB`` (float32, no names, as mjlab's
-            ``csv_to_npz`` writes) or ``CSV`` (root xyz, root quat xyzw, joints; at the clip's rate).
+            ``csv_to_npz`` writes) or ``CSV`` (root xyz, root quat xyzw, joints; at the clip's rate, which the file
+            does not record: read it back with ``csv_fps`` set to it, or it is taken as 30 Hz).
 
     Returns:
         The path written.
