@@ -132,6 +132,21 @@ def test_update_follows_documented_formula(library, device):
     assert not sampler.bin_episode_count.numpy().any() and not sampler.bin_failure_count.numpy().any()
 
 
+def test_failure_mass_is_per_start_frame(library, device):
+    """With bins of unequal span (each clip's last one shorter), a bin's failure mass is its rate times its start
+    frames: a one-frame tail bin failing as often as a full bin gets a fraction of its mass, not as much."""
+    sampler = MotionSampler(library, 4, config=SamplerConfig(uniform_ratio=0.25))
+    span = sampler.bin_frame_span.numpy().astype(np.float64)
+    assert len(set(span)) > 1  # the spans differ
+    rate = np.random.default_rng(1).uniform(0.1, 1.0, sampler.bin_count).astype(np.float32)
+    sampler.bin_failure_rate.assign(rate)
+    sampler.update()  # no episodes counted: the rates stay, the CDF is rebuilt
+    prior = np.diff(sampler.bin_prior_cdf.numpy().astype(np.float64), prepend=0.0)
+    weight = rate * span
+    np.testing.assert_allclose(sampler.bin_probability(), 0.25 * prior + 0.75 * weight / weight.sum(),
+                               atol=CDF_TOLERANCE)
+
+
 def test_uniform_mode_keeps_prior_despite_failures(library, device):
     """In uniform mode failures are counted into the rates but the CDF stays the prior."""
     sampler = MotionSampler(library, ENV_COUNT, config=SamplerConfig(mode=SamplingMode.UNIFORM))

@@ -10,8 +10,10 @@ Bin probabilities:
 
 * prior (``SamplingMode.UNIFORM``): ``prior_b = (1 / clip_count) · span_b / (L_c + 1)``, i.e. a clip uniformly,
   then a start frame uniformly within it;
-* adaptive (``SamplingMode.ADAPTIVE``): ``p_b = u · prior_b + (1 - u) · rate_b / Σ_b' rate_b'``, with ``u`` the
-  :attr:`SamplerConfig.uniform_ratio` and ``rate_b`` the bin's EMA failure rate; ``p = prior`` until a bin fails.
+* adaptive (``SamplingMode.ADAPTIVE``): ``p_b = u · prior_b + (1 - u) · rate_b · span_b / Σ_b' rate_b' · span_b'``,
+  with ``u`` the :attr:`SamplerConfig.uniform_ratio`, ``rate_b`` the bin's EMA failure rate and ``span_b`` its
+  start frames (a failing start frame weighs the same in a short last bin as in a full one); ``p = prior`` until
+  a bin fails.
 
 Failure rates come from episodes: at episode end :meth:`MotionSampler.record_episodes` counts, per bin the env
 started in, the episodes and the failures (device atomics); once per iteration :meth:`MotionSampler.update` folds
@@ -183,8 +185,8 @@ class MotionSampler:
         allocation, so it may also be recorded in a graph)."""
         uniform_ratio = 1.0 if self.config.mode == SamplingMode.UNIFORM else self.config.uniform_ratio
         update_bin_cdf(self.config.failure_ema_weight, uniform_ratio, self.bin_prior_cdf, self.bin_episode_count,
-                       self.bin_failure_count, self.bin_failure_rate, self._bin_partial_cdf, self._chunk_total,
-                       self.bin_cdf)
+                       self.bin_failure_count, self.bin_failure_rate, self.bin_frame_span, self._bin_partial_cdf,
+                       self._chunk_total, self.bin_cdf)
         self.update_count += 1
 
     def bin_probability(self) -> np.ndarray:
