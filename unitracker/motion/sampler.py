@@ -18,7 +18,10 @@ Bin probabilities:
 Failure rates come from episodes: at episode end :meth:`MotionSampler.record_episodes` counts, per bin the env
 started in, the episodes and the failures (device atomics); once per iteration :meth:`MotionSampler.update` folds
 the counts into the rates (``n`` episodes of which ``f`` failed: ``rate ← (1 - w)^n · rate + (1 - (1 - w)^n) · f /
-n``, ``w`` the :attr:`SamplerConfig.failure_ema_weight`) and rebuilds the CDF on the device.
+n``, ``w`` the :attr:`SamplerConfig.failure_ema_weight`) and rebuilds the CDF on the device. A failure is credited
+to the bin its episode started in, however far into the clip it came: bins far from a clip's end, whose episodes
+run longer, collect more failures at the same difficulty (crediting the bin of the failure instead is a choice
+this sampler does not make).
 """
 
 from __future__ import annotations
