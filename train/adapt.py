@@ -1,9 +1,9 @@
 """Stage 3: fast adaptation of the frozen student to chosen clips, a residual decoder trained by PPO.
 
-    python train/adapt.py --device cuda --student runs/student/<run>/checkpoint.pt --clips proc/jump/003
+    python train/adapt.py --device cuda --student runs/student/<run>/checkpoint.pt --clips proc/steps/014
     python train/adapt.py --device cuda --student <...> --from-csv out/eval/clips.csv --worst 16     # batch mode
-    python train/adapt.py --device cuda --from-scratch --clips proc/jump/003                        # the baseline
-    python train/adapt.py --device cuda --student <...> --clips proc/jump/003 --resume runs/adapt/<run>/checkpoint.pt
+    python train/adapt.py --device cuda --from-scratch --clips proc/steps/014                        # the baseline
+    python train/adapt.py --device cuda --student <...> --clips proc/steps/014 --resume runs/adapt/<run>/checkpoint.pt
     python train/evaluate.py --checkpoint runs/adapt/<run>/checkpoint.pt --split test               # plays a_final
     python train/adapt_compare.py --adapt-dir runs/adapt/<run> --scratch-dir runs/adapt/<baseline run>
 

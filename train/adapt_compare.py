@@ -1,9 +1,9 @@
 """The paper's fast-adaptation figure: adaptation on the frozen student against training from scratch.
 
-    python train/adapt_compare.py --adapt-dir runs/adapt/residual_proc-jump-003 \
-        --scratch-dir runs/adapt/scratch_proc-jump-003                          # plot two finished runs
+    python train/adapt_compare.py --adapt-dir runs/adapt/residual_proc-steps-014 \
+        --scratch-dir runs/adapt/scratch_proc-steps-014                          # plot two finished runs
     python train/adapt_compare.py --train --adapt.student runs/student/<run>/checkpoint.pt \
-        --adapt.clips proc/jump/003 --adapt.device cuda --adapt.iterations 300  # train both, then plot
+        --adapt.clips proc/steps/014 --adapt.device cuda --adapt.iterations 300  # train both, then plot
 
 Reads the TensorBoard logs of an adaptation run of ``train/adapt.py`` and of a ``--from-scratch`` run (same clips,
 observations and reward) and plots the mean episode length and the mean undiscounted episode return of the training

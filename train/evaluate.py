@@ -27,7 +27,7 @@ import warp as wp
 @dataclass(frozen=True)
 class Args:
     checkpoint: Path | None = None
-    """A ``train/teacher.py`` checkpoint (for ``--policy checkpoint``)."""
+    """A checkpoint of train/teacher.py, train/student.py or train/adapt.py (for ``--policy checkpoint``)."""
     policy: Literal["checkpoint", "replay"] = "checkpoint"
     """What acts: the checkpoint's policy (its mean), or PD targets set to the reference (no learning)."""
     split: Literal["train", "test", "stress"] = "test"

@@ -2,7 +2,7 @@
 
     python train/sim2sim.py --policy out/policy.onnx --split test
     python train/sim2sim.py --policy out/policy.onnx --newton-csv out/eval/clips.csv      # + Newton-vs-MuJoCo gaps
-    MUJOCO_GL=egl python train/sim2sim.py --policy out/policy.onnx --video-clip squat/seed=3
+    MUJOCO_GL=egl python train/sim2sim.py --policy out/policy.onnx --video-clip proc/squat/003
     python train/sim2sim.py --policy out/policy.onnx --motion my_clip.npz                # motion files instead
 
 Every clip is played once from its first frame with deployable observations only (the policy file's contract: gains,
