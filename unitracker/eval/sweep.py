@@ -9,6 +9,7 @@ frames read feed :func:`unitracker.eval.metrics.evaluate_clip`.
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 
 import numpy as np
@@ -39,7 +40,7 @@ def evaluation_config(base: EnvConfig, env_count: int, *, max_frames: int, noise
     )
 
 
-def trained_env_config(base: EnvConfig, checkpoint) -> EnvConfig:
+def trained_env_config(base: EnvConfig, checkpoint: str | os.PathLike) -> EnvConfig:
     """``base`` with the settings a checkpoint's policy was trained with that decide what it observes and what its
     actions do: the history and future windows, the PD gain scale, the action clip and scale. The rest (rewards,
     randomisation, sampling) does not reach a deterministic evaluation."""
