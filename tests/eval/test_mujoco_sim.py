@@ -209,7 +209,7 @@ def onnx_policy(contract, tmp_path_factory):
     return load_policy_onnx(path)
 
 
-def test_loop_plays_a_clip_end_to_end(onnx_policy, clips):
+def test_loop_plays_a_clip_end_to_end(onnx_policy, clips, tmp_path, monkeypatch):
     [rollout] = evaluate_clips(onnx_policy, clips[:1], config=MujocoSimConfig(early_termination=False))
     m = rollout.metrics
     assert m.frames_tracked == m.frame_count == 40, "without early termination the whole clip is played"
@@ -236,6 +236,7 @@ def test_loop_plays_a_clip_end_to_end(onnx_policy, clips):
     for _ in range(3):  # the body poses the metrics read are those of the state after the step, not 5 ms before it
         tracker.step()
         np.testing.assert_allclose(tracker.data.xpos[1], tracker.data.qpos[:3], atol=1e-9)
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working directory
     tracker.data.qvel[8] = np.nan  # MuJoCo resets such a state to its default pose, finite, and says so
     tracker.step()
     assert np.isfinite(tracker.data.qvel).all() and tracker.failure() == "nonfinite"
