@@ -84,10 +84,11 @@ def main(args: Args) -> None:
 
         prefer_egl()
     from unitracker.env import TrackingEnv, teacher_env_config
+    from unitracker.env.config import trained_env_config
     from unitracker.eval.metrics import summarize
     from unitracker.eval.policies import policy_from_checkpoint
     from unitracker.eval.report import summary_line, write_report
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep, trained_env_config
+    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
     from unitracker.export.rollout import EnvRecorder
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary

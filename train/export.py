@@ -92,30 +92,28 @@ def random_mlp(obs_size: int, hidden: tuple[int, ...], joint_count: int, seed: i
 
 def main(args: Args) -> None:
     from unitracker import robot
-    from unitracker.env.config import student_env_config
+    from unitracker.env.config import student_env_config, trained_env_config
     from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx, parity_error
 
-    if args.checkpoint is not None:
-        env = torch.load(args.checkpoint, map_location="cpu", weights_only=True)["config"]["env"]
-        args = dataclasses.replace(args, history_length=env["obs"]["history_length"],
-                                   future_count=env["reference"]["future_count"], gain_scale=env["sim"]["gain_scale"],
-                                   action_clip=env["action"]["clip"],
-                                   action_scale_multiplier=env["action"]["scale_multiplier"])
     base = student_env_config(1)
-    config = dataclasses.replace(
-        base,
-        obs=dataclasses.replace(base.obs, history_length=args.history_length),
-        reference=dataclasses.replace(base.reference, future_count=args.future_count),
-        sim=dataclasses.replace(base.sim, gain_scale=args.gain_scale),
-        action=dataclasses.replace(base.action, clip=args.action_clip, scale_multiplier=args.action_scale_multiplier),
-    )
+    if args.checkpoint is not None:
+        config = trained_env_config(base, args.checkpoint)
+    else:
+        config = dataclasses.replace(
+            base,
+            obs=dataclasses.replace(base.obs, history_length=args.history_length),
+            reference=dataclasses.replace(base.reference, future_count=args.future_count),
+            sim=dataclasses.replace(base.sim, gain_scale=args.gain_scale),
+            action=dataclasses.replace(base.action, clip=args.action_clip,
+                                       scale_multiplier=args.action_scale_multiplier),
+        )
     contract = contract_from_env_config(config)
     if args.checkpoint is not None:
         from unitracker.kernels.observations import ObsLayout
         from unitracker.learn.runs import load_student
 
-        layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), args.history_length,
-                           args.future_count)
+        layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), config.obs.history_length,
+                           config.reference.future_count)
         if "adapt" in torch.load(args.checkpoint, map_location="cpu", weights_only=True)["layout"]:
             from unitracker.learn.residual import load_adapted
 

@@ -39,8 +39,9 @@ class Args:
 
 def main(args: Args) -> None:
     from unitracker.env import TrackingEnv, teacher_env_config
+    from unitracker.env.config import trained_env_config
     from unitracker.eval.policies import policy_from_checkpoint
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep, trained_env_config
+    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
     from unitracker.export.rollout import EnvRecorder
     from unitracker.motion.dataset import DatasetConfig, default_dataset
     from unitracker.motion.library import MotionLibrary

@@ -9,7 +9,6 @@ frames read feed :func:`unitracker.eval.metrics.evaluate_clip`.
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Callable
 
 import numpy as np
@@ -19,7 +18,7 @@ from unitracker.env.config import EnvConfig, RandomizationConfig
 from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
 from unitracker.kernels.terminations import DoneReason, failure_name
 
-__all__ = ["evaluation_config", "reference_replay_policy", "sweep", "trained_env_config"]
+__all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
 
 _INVALID = int(DoneReason.NONFINITE | DoneReason.OVERFLOW)
 
@@ -37,23 +36,6 @@ def evaluation_config(base: EnvConfig, env_count: int, *, max_frames: int, noise
         obs=dataclasses.replace(base.obs, noise_level=noise_level),
         termination=dataclasses.replace(base.termination, early_termination=True, max_episode_steps=max_frames + 1),
         auto_reset=False,
-    )
-
-
-def trained_env_config(base: EnvConfig, checkpoint: str | os.PathLike) -> EnvConfig:
-    """``base`` with the settings a checkpoint's policy was trained with that decide what it observes and what its
-    actions do: the history and future windows, the PD gain scale, the action clip and scale. The rest (rewards,
-    randomisation, sampling) does not reach a deterministic evaluation."""
-    import torch
-
-    env = torch.load(checkpoint, map_location="cpu", weights_only=True)["config"]["env"]
-    return dataclasses.replace(
-        base,
-        obs=dataclasses.replace(base.obs, history_length=env["obs"]["history_length"]),
-        reference=dataclasses.replace(base.reference, future_count=env["reference"]["future_count"]),
-        sim=dataclasses.replace(base.sim, gain_scale=env["sim"]["gain_scale"]),
-        action=dataclasses.replace(base.action, clip=env["action"]["clip"],
-                                   scale_multiplier=env["action"]["scale_multiplier"]),
     )
 
 
@@ -105,7 +87,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         env.reset_envs(envs, clip_ids=batch)
         records = {k: [] for k in ("body", "ref_body", "ref_yaw", "joint_vel", "ref_joint_vel")}
         failure = [""] * len(batch)
-        ended_at = np.full(len(batch), -1)
+        ended = np.zeros(len(batch), dtype=bool)
         horizon = int(max(frame_counts[c] for c in batch))
         last_frame = np.full(len(batch), horizon - 1)
 
@@ -131,13 +113,13 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                 if on_step is not None:
                     on_step(env, batch)
                 reasons = env.done_reason.cpu().numpy()[envs]
-                newly = (ended_at < 0) & (reasons != 0)
+                newly = ~ended & (reasons != 0)
                 for i in np.flatnonzero(newly):
                     failure[i] = failure_name(int(reasons[i]))
                     # A non-finite or overflowed state is not a pose to measure: the clip ends on the frame before.
                     last_frame[i] = step - 1 if reasons[i] & _INVALID else step
-                ended_at[newly] = step
-                if np.all(ended_at >= 0):
+                ended |= newly
+                if ended.all():
                     break
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # [env, frame, ...]
         for i, clip in enumerate(batch):
