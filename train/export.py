@@ -109,17 +109,15 @@ def main(args: Args) -> None:
         )
     contract = contract_from_env_config(config)
     if args.checkpoint is not None:
+        from unitracker.eval.policies import load_deployable
         from unitracker.kernels.observations import ObsLayout
-        from unitracker.learn.runs import load_student
 
         layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), config.obs.history_length,
                            config.reference.future_count)
-        if "adapt" in torch.load(args.checkpoint, map_location="cpu", weights_only=True)["layout"]:
-            from unitracker.learn.residual import load_adapted
-
-            policy = load_adapted(args.checkpoint, layout, "cpu")
-        else:
-            policy = load_student(args.checkpoint, layout, "cpu")
+        try:
+            policy = load_deployable(args.checkpoint, layout, "cpu")
+        except ValueError as e:
+            raise SystemExit(f"{e}: export a student or an adapted student") from e
     elif args.module is not None:
         policy = load_module(args.module)
     elif args.random_hidden:

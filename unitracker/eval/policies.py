@@ -11,7 +11,28 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["policy_from_checkpoint"]
+__all__ = ["load_deployable", "policy_from_checkpoint"]
+
+
+def load_deployable(path: Path, obs_layout, device):
+    """The deployable policy of a student or adaptation checkpoint: ``forward(student_obs [N, D]) -> action [N, 23]``
+    (a student's prior mean, or the student plus its residual decoder, ``a + ã``), on the deployable observation only.
+
+    Raises:
+        ValueError: for a teacher checkpoint (it reads the oracle observation, which no robot has).
+    """
+    import torch
+
+    layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
+    if "adapt" in layout:
+        from unitracker.learn.residual import load_adapted
+
+        return load_adapted(path, obs_layout, device)
+    if "arch" in layout:
+        from unitracker.learn.runs import load_student
+
+        return load_student(path, obs_layout, device)
+    raise ValueError(f"{path} is a teacher checkpoint: it reads the oracle observation and is not deployable")
 
 
 def policy_from_checkpoint(path: Path, env, *, residual: bool = True) -> Callable:
@@ -28,27 +49,18 @@ def policy_from_checkpoint(path: Path, env, *, residual: bool = True) -> Callabl
     """
     import torch
 
-    from unitracker.learn.runs import load_student, load_teacher
+    from unitracker.learn.runs import load_teacher
 
     layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
     device = env.action.device
-    if "adapt" in layout:
-        from unitracker.learn.residual import load_adapted
-
-        adapted = load_adapted(path, env.obs_layout, device)
-        if residual:
-            return lambda obs: adapted(obs["student"])
-        if adapted.student is None:
-            raise ValueError(f"{path} was trained from scratch: it has no student to play without the residual")
-        return lambda obs: adapted.student(obs["student"])
-    if not residual:
+    if "adapt" not in layout and not residual:
         raise ValueError(f"{path} is not a train/adapt.py checkpoint: it has no residual to switch off")
-    if "arch" in layout:
-        student = load_student(path, env.obs_layout, device)
-
-        def deployed(obs: dict) -> torch.Tensor:
-            return student(obs["student"])
-
-        return deployed
-    teacher, _ = load_teacher(path, env.obs_layout, device)
-    return teacher.act_inference
+    if "adapt" not in layout and "arch" not in layout:
+        teacher, _ = load_teacher(path, env.obs_layout, device)
+        return teacher.act_inference
+    deployable = load_deployable(path, env.obs_layout, device)
+    if not residual:
+        if deployable.student is None:
+            raise ValueError(f"{path} was trained from scratch: it has no student to play without the residual")
+        deployable = deployable.student
+    return lambda obs: deployable(obs["student"])

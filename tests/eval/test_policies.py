@@ -1,0 +1,25 @@
+"""The checkpoint loaders of the evaluator and the exporter, on the shipped checkpoints."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from unitracker import robot
+from unitracker.eval.policies import load_deployable
+from unitracker.kernels.observations import ObsLayout
+from unitracker.learn.runs import load_student
+
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
+LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+
+
+def test_deployable_student_acts_as_the_student_loader():
+    obs = torch.randn(4, LAYOUT.student_size, generator=torch.Generator().manual_seed(0))
+    deployable = load_deployable(CHECKPOINTS / "student.pt", LAYOUT, "cpu")
+    assert torch.equal(deployable(obs), load_student(CHECKPOINTS / "student.pt", LAYOUT, "cpu")(obs))
+
+
+def test_teacher_is_not_deployable():
+    with pytest.raises(ValueError, match="oracle observation"):
+        load_deployable(CHECKPOINTS / "teacher.pt", LAYOUT, "cpu")
