@@ -74,8 +74,9 @@ def shipped_checkpoint() -> Path:
 
 def is_deployable(checkpoint: Path) -> bool:
     """Whether the checkpoint acts on deployable observations (a student or an adapted student)."""
-    layout = torch.load(checkpoint, map_location="cpu", weights_only=True)["layout"]
-    return "arch" in layout or "adapt" in layout
+    from unitracker.eval.policies import checkpoint_kind
+
+    return checkpoint_kind(checkpoint) != "teacher"
 
 
 def main(args: Args) -> None:

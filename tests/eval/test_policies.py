@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from unitracker import robot
-from unitracker.eval.policies import load_deployable
+from unitracker.eval.policies import checkpoint_kind, load_deployable
 from unitracker.kernels.observations import ObsLayout
 from unitracker.learn.runs import load_student
 
@@ -21,5 +21,7 @@ def test_deployable_student_acts_as_the_student_loader():
 
 
 def test_teacher_is_not_deployable():
+    assert checkpoint_kind(CHECKPOINTS / "teacher.pt") == "teacher"
+    assert checkpoint_kind(CHECKPOINTS / "student.pt") == "student"
     with pytest.raises(ValueError, match="oracle observation"):
         load_deployable(CHECKPOINTS / "teacher.pt", LAYOUT, "cpu")

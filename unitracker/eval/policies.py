@@ -11,7 +11,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["load_deployable", "policy_from_checkpoint"]
+__all__ = ["checkpoint_kind", "load_deployable", "policy_from_checkpoint"]
+
+
+def checkpoint_kind(path: Path) -> str:
+    """What a checkpoint holds, read from its layout: ``"teacher"``, ``"student"`` or ``"adapted"``."""
+    import torch
+
+    layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
+    return "adapted" if "adapt" in layout else "student" if "arch" in layout else "teacher"
 
 
 def load_deployable(path: Path, obs_layout, device):
@@ -21,14 +29,12 @@ def load_deployable(path: Path, obs_layout, device):
     Raises:
         ValueError: for a teacher checkpoint (it reads the oracle observation, which no robot has).
     """
-    import torch
-
-    layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
-    if "adapt" in layout:
+    kind = checkpoint_kind(path)
+    if kind == "adapted":
         from unitracker.learn.residual import load_adapted
 
         return load_adapted(path, obs_layout, device)
-    if "arch" in layout:
+    if kind == "student":
         from unitracker.learn.runs import load_student
 
         return load_student(path, obs_layout, device)
@@ -47,18 +53,15 @@ def policy_from_checkpoint(path: Path, env, *, residual: bool = True) -> Callabl
     Raises:
         ValueError: with ``residual=False``, for a checkpoint that is not an adaptation of a student.
     """
-    import torch
-
     from unitracker.learn.runs import load_teacher
 
-    layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
-    device = env.action.device
-    if "adapt" not in layout and not residual:
+    kind = checkpoint_kind(path)
+    if kind != "adapted" and not residual:
         raise ValueError(f"{path} is not a train/adapt.py checkpoint: it has no residual to switch off")
-    if "adapt" not in layout and "arch" not in layout:
-        teacher, _ = load_teacher(path, env.obs_layout, device)
+    if kind == "teacher":
+        teacher, _ = load_teacher(path, env.obs_layout, env.action.device)
         return teacher.act_inference
-    deployable = load_deployable(path, env.obs_layout, device)
+    deployable = load_deployable(path, env.obs_layout, env.action.device)
     if not residual:
         if deployable.student is None:
             raise ValueError(f"{path} was trained from scratch: it has no student to play without the residual")
