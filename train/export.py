@@ -110,12 +110,9 @@ def main(args: Args) -> None:
     contract = contract_from_env_config(config)
     if args.checkpoint is not None:
         from unitracker.eval.policies import load_deployable
-        from unitracker.kernels.observations import ObsLayout
 
-        layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), config.obs.history_length,
-                           config.reference.future_count)
         try:
-            policy = load_deployable(args.checkpoint, layout, "cpu")
+            policy = load_deployable(args.checkpoint, config.obs_layout, "cpu")
         except ValueError as e:
             raise SystemExit(f"{e}: export a student or an adapted student") from e
     elif args.module is not None:

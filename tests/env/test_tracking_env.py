@@ -61,6 +61,20 @@ def test_step_contract_and_shapes(env):
     assert (reward > 0).all(), "a robot starting on its reference earns tracking reward"
 
 
+def test_observation_widths_follow_the_configured_windows(env_clips, device):
+    """Other history and future windows: the env's observations have the widths of ``EnvConfig.obs_layout``, the
+    layout the exporter and the loaders build from a checkpoint's config without an env."""
+    base = teacher_env_config(ENV_COUNT)
+    config = dataclasses.replace(base, obs=dataclasses.replace(base.obs, history_length=3),
+                                 reference=dataclasses.replace(base.reference, future_count=2))
+    env = TrackingEnv(config, MotionLibrary.from_clips(env_clips, device=device), device=device)
+    layout = config.obs_layout
+    assert (layout.history_length, layout.future_count) == (3, 2) and env.obs_layout == layout
+    obs = env.reset()
+    assert obs["student"].shape == (ENV_COUNT, 3 * layout.proprio_size + 2 * layout.future_frame_size)
+    assert obs["teacher"].shape == (ENV_COUNT, layout.teacher_size)
+
+
 def test_history_is_fresh_right_after_reset(env):
     """Reset env 2 mid-run: every history slot of env 2 holds its first proprio; the student obs repeats it."""
     run(env, 5)

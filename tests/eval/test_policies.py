@@ -5,13 +5,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from unitracker import robot
+from unitracker.env import EnvConfig
 from unitracker.eval.policies import checkpoint_kind, load_deployable
-from unitracker.kernels.observations import ObsLayout
 from unitracker.learn.runs import load_student
 
 CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
-LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+LAYOUT = EnvConfig().obs_layout
 
 
 def test_deployable_student_acts_as_the_student_loader():

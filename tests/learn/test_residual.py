@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from unitracker import robot
-from unitracker.kernels.observations import ObsLayout
+from unitracker.env import EnvConfig
 from unitracker.learn import PPOConfig
 from unitracker.learn.cvae import CVAE, CVAEConfig
 from unitracker.learn.normalizer import ObsNormalizer
@@ -24,7 +24,7 @@ from unitracker.learn.residual import (
 )
 from unitracker.learn.student import DeployableStudent, MLPStudent, MLPStudentConfig
 
-LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+LAYOUT = EnvConfig().obs_layout
 ACTION_DIM = LAYOUT.joint_count
 SMALL = ResidualConfig(hidden_dims=(32,), critic_hidden_dims=(32,))
 PPO_CONFIG = PPOConfig(steps_per_env=4, epoch_count=2, mini_batch_count=2, actor_obs_key="student",

@@ -11,7 +11,7 @@ import torch
 from scripts import run_train
 from state_compare import assert_states_equal
 from unitracker import robot
-from unitracker.kernels.observations import ObsLayout
+from unitracker.env import EnvConfig
 from unitracker.learn import PPO, ActorCritic, ActorCriticConfig, PPOConfig, load_checkpoint, save_checkpoint
 from unitracker.learn.runs import load_student, plain, teacher_layout
 
@@ -34,7 +34,7 @@ def student_module(train_script):
 
 def write_random_teacher(teacher_module, path: Path) -> Path:
     """A teacher checkpoint as train/teacher.py writes it, with an untrained tiny ActorCritic."""
-    layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+    layout = EnvConfig().obs_layout
     args = teacher_module.Args(device="cpu", env_count=8, model=ActorCriticConfig(actor_hidden_dims=(32,),
                                                                                   critic_hidden_dims=(32,)),
                                ppo=PPOConfig(steps_per_env=4, mini_batch_count=2))
@@ -75,7 +75,7 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
         load_checkpoint(checkpoint_path, layout=layout)
 
     # The evaluator's loader rebuilds the deployed student (prior mean) from the checkpoint alone.
-    student = load_student(checkpoint_path, ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5),
+    student = load_student(checkpoint_path, EnvConfig().obs_layout,
                            "cpu")
     student_obs = torch.randn(3, student.normalizer.mean.shape[0], generator=torch.Generator().manual_seed(0))
     action = student(student_obs)
@@ -88,7 +88,7 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
 
     shipped = strip_checkpoint(checkpoint_path, tmp_path / "shipped.pt", drop_network=CVAE.training_only)
     assert not any(k.startswith("encoder.") for k in torch.load(shipped, weights_only=True)["learner"]["network"])
-    obs_layout = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+    obs_layout = EnvConfig().obs_layout
     assert torch.equal(load_student(shipped, obs_layout, "cpu")(student_obs), action)
     halved = strip_checkpoint(checkpoint_path, tmp_path / "half.pt", drop_network=CVAE.training_only, half=True)
     assert halved.stat().st_size < 0.6 * shipped.stat().st_size

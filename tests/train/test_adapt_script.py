@@ -14,8 +14,7 @@ import torch
 
 from scripts import run_train
 from state_compare import assert_states_equal
-from unitracker import robot
-from unitracker.kernels.observations import ObsLayout
+from unitracker.env import EnvConfig
 from unitracker.learn import DAgger, save_checkpoint
 from unitracker.learn.checkpoint import strip_checkpoint
 from unitracker.learn.residual import adapt_layout, load_adapted, student_digest
@@ -23,7 +22,7 @@ from unitracker.learn.runs import load_student, plain, student_layout
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
 from unitracker.motion.dataset import Dataset
 
-LAYOUT = ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), 25, 5)
+LAYOUT = EnvConfig().obs_layout
 CLIP = "proc/idle_sway/000"
 TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--clips", CLIP,
         "--save-every", "1", "--ppo.steps-per-env", "8", "--ppo.epoch-count", "2", "--ppo.mini-batch-count", "2",

@@ -10,6 +10,8 @@ import dataclasses
 import os
 from dataclasses import dataclass
 
+from unitracker import robot
+from unitracker.kernels.observations import ObsLayout
 from unitracker.kernels.reference import ReferenceConfig
 from unitracker.motion.sampler import SamplerConfig
 from unitracker.sim.builder import SimConfig
@@ -168,6 +170,12 @@ class EnvConfig:
     def env_count(self) -> int:
         """Number of envs (one G1 world each)."""
         return self.sim.world_count
+
+    @property
+    def obs_layout(self) -> ObsLayout:
+        """Sizes of the observations this env builds: the G1's bodies and actuated joints, this config's windows."""
+        return ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), self.obs.history_length,
+                         self.reference.future_count)
 
 
 def teacher_env_config(env_count: int, **sim_overrides) -> EnvConfig:

@@ -59,8 +59,7 @@ class TrackingEnv:
         layout = self.sim.layout
         self.env_count, self.body_count = n, layout.body_count
         self.joint_count = len(robot.ACTUATED_JOINT_NAMES)
-        self.obs_layout = obs_k.ObsLayout(layout.body_count, self.joint_count, config.obs.history_length,
-                                          config.reference.future_count)
+        self.obs_layout = config.obs_layout
         self.reference = ReferenceBuffers(n, config=config.reference, device=d)
         self.sampler = MotionSampler(library, n, config=config.sampler, device=d)
         self.robot = RobotState(n, layout.body_count, d)
