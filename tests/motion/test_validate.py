@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from unitracker import robot
+from unitracker.motion.clip import quat_conjugate, quat_rotate
 from unitracker.motion.validate import MotionFileError, ValidationConfig, breadth_first_body_order, validate
 
 
@@ -39,8 +40,9 @@ def test_non_positive_fps(clip, kinematics, fps):
 def test_fps_mismatch(clip, kinematics):
     with pytest.raises(MotionFileError, match="fps is 30, expected 50"):
         validate(dataclasses.replace(clip, fps=30.0), kinematics=kinematics)
+    # Relabelled, the stored velocities are no longer the poses' derivative (tested below); not checked here.
     assert validate(dataclasses.replace(clip, fps=30.0), kinematics=kinematics,
-                    config=ValidationConfig(fps=None, check_fk=False)).fps == 30.0
+                    config=ValidationConfig(fps=None, check_fk=False, velocity_tolerance=None)).fps == 30.0
 
 
 def test_wrong_joint_count(clip, kinematics):
@@ -142,9 +144,9 @@ def test_joint_limit_violation(clip, kinematics):
     joint_pos = clip.joint_pos.copy()
     knee = robot.JOINT_NAMES.index("right_knee_joint")
     upper = kinematics.joint_limits[knee, 1]
-    joint_pos[9, knee] = upper + 0.04  # within the margin
+    joint_pos[9, knee] = upper + 0.04  # within the margin (bodies and velocities left as they were)
     validate(dataclasses.replace(clip, joint_pos=joint_pos), kinematics=kinematics,
-             config=ValidationConfig(check_fk=False))
+             config=ValidationConfig(check_fk=False, velocity_tolerance=None))
     joint_pos[9, knee] = upper + 0.06
     with pytest.raises(MotionFileError, match="joint 'right_knee_joint' .* at frame 9, outside its range"):
         validate(dataclasses.replace(clip, joint_pos=joint_pos), kinematics=kinematics,
@@ -164,3 +166,45 @@ def test_shape_mismatch(clip, kinematics):
         validate(dataclasses.replace(clip, body_lin_vel_w=clip.body_lin_vel_w[1:]), kinematics=kinematics)
     with pytest.raises(MotionFileError, match="joint_pos has shape"):
         validate(dataclasses.replace(clip, joint_pos=clip.joint_pos[0]), kinematics=kinematics)
+
+
+def _other_convention(clip, kinematics, convention: str) -> dict[str, np.ndarray]:
+    lin, ang, q = clip.body_lin_vel_w, clip.body_ang_vel_w, clip.body_quat_w
+    to_body = quat_conjugate(q)
+    if convention == "com":
+        return {"body_lin_vel_w": lin + np.cross(ang, quat_rotate(q, np.broadcast_to(kinematics.body_com_offsets,
+                                                                                      lin.shape)))}
+    if convention == "body frame angular":
+        return {"body_ang_vel_w": quat_rotate(to_body, ang)}
+    if convention == "body frame linear":
+        return {"body_lin_vel_w": quat_rotate(to_body, lin)}
+    if convention == "degrees":
+        return {"joint_vel": np.degrees(clip.joint_vel)}
+    if convention == "zero":
+        return {"body_ang_vel_w": np.zeros_like(ang)}
+    raise ValueError(convention)
+
+
+@pytest.mark.parametrize(("convention", "message"), [
+    ("com", r"body_lin_vel_w is the velocity of the centre of mass"),
+    ("body frame angular", r"body_ang_vel_w is in the body frame"),
+    ("body frame linear", r"body_lin_vel_w is in the body frame"),
+    ("degrees", r"joint_vel is 57.3 times the derivative"),
+    ("zero", r"body_ang_vel_w differs from the derivative of the stored poses .* by 100% RMS, more than the "
+             r"tolerance of 50%; most at frame \d+, '\w+'"),
+])
+def test_velocities_in_another_convention(clip, kinematics, convention, message):
+    """Stored velocities that are not the poses' derivative are refused, naming the convention that fits them."""
+    bad = dataclasses.replace(clip, **_other_convention(clip, kinematics, convention))
+    with pytest.raises(MotionFileError, match=message):
+        validate(bad, kinematics=kinematics)
+    validate(bad, kinematics=kinematics, config=ValidationConfig(velocity_tolerance=None))
+
+
+def test_forward_difference_velocities_pass(clip, kinematics):
+    """Velocities half a frame late (forward differences, a common export) are within the tolerance."""
+    ahead = np.concatenate([clip.body_pos_w[1:], clip.body_pos_w[-1:]])
+    joint_ahead = np.concatenate([clip.joint_pos[1:], clip.joint_pos[-1:]])
+    late = dataclasses.replace(clip, body_lin_vel_w=(ahead - clip.body_pos_w) * clip.fps,
+                               joint_vel=(joint_ahead - clip.joint_pos) * clip.fps)
+    validate(late, kinematics=kinematics)

@@ -95,6 +95,13 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0], dtype=q.dtype)
 
 
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` rotated by the unit (x, y, z, w) quaternions ``q``, broadcast over leading axes."""
+    u, w = q[..., :3], q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
 def quat_continuous(q: np.ndarray) -> np.ndarray:
     """Flip signs along axis 0 so that consecutive quaternions have a non-negative dot product."""
     q = np.array(q, copy=True)

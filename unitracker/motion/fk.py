@@ -37,6 +37,11 @@ class G1Kinematics:
         """Joint limits [rad], shape [29, 2] (lower, upper)."""
         return np.array(self.model.jnt_range[1:], dtype=np.float64)
 
+    @cached_property
+    def body_com_offsets(self) -> np.ndarray:
+        """Centre of mass of each body in its link frame [m], shape [30, 3]."""
+        return np.array(self.model.body_ipos[1:], dtype=np.float64)
+
     def set_qpos(self, root_pos: np.ndarray, root_quat_xyzw: np.ndarray, joint_pos: np.ndarray) -> None:
         """Set one configuration and run MuJoCo's kinematics on :attr:`data`."""
         import mujoco
