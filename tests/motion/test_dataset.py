@@ -210,3 +210,46 @@ def test_no_procedural_family_leaves_the_real_clips_alone(amp_clips, amp_cache, 
     names = [c.name for c in dataset.clips]
     assert names and all(name.startswith("amp/") for name in names)
     assert len(dataset.split_clips(Split.TEST)) > 0
+
+
+def test_motion_files_join_the_dataset(clip_factory, tmp_path, kinematics):
+    """Motion files of one's own (npz below a directory, a 30 Hz CSV named alone) join the dataset as family
+    ``other``, split by name; a path without motion files, or a file that cannot be read, stops the build."""
+    from unitracker.motion.dataset import DatasetConfig, default_dataset
+    from unitracker.motion.io import FileFormat, save_clip
+    from unitracker.motion.validate import MotionFileError
+
+    folder = tmp_path / "mine" / "walks"
+    folder.mkdir(parents=True)
+    for k in range(9):
+        save_clip(clip_factory(name=f"mine/{k:02d}", seed=k, frame_count=60), folder / f"{k:02d}.npz")
+    save_clip(clip_factory(name="unsaved", seed=9, frame_count=45, fps=30.0), tmp_path / "lafan.csv",
+              file_format=FileFormat.CSV)
+    config = DatasetConfig(families=(), real=False, motions=(tmp_path / "mine", tmp_path / "lafan.csv"))
+    dataset = default_dataset(config, kinematics=kinematics)
+    names = [c.name for c in dataset.clips]
+    assert names == [f"mine/{k:02d}" for k in range(9)] + ["lafan"]
+    assert {dataset.manifest.entry(n).family for n in names} == {"other"}
+    assert len(dataset.split_clips(Split.TEST)) == 2 and len(dataset.split_clips(Split.TRAIN)) == 8
+    assert dataset.named(["lafan"])[0].frame_count == 74, "30 Hz resampled to 50 Hz"
+
+    def build(*paths):
+        return default_dataset(dataclasses.replace(config, motions=paths), kinematics=kinematics)
+
+    with pytest.raises(MotionFileError, match="none: no such motion file or directory"):
+        build(tmp_path / "none")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(MotionFileError, match="empty: a directory without .npz or .csv motion files"):
+        build(tmp_path / "empty")
+    (folder / "cut.csv").write_text("0.0,0.0,0.8\n")
+    with pytest.raises(MotionFileError, match=r"cut\.csv: line 1 has 3 columns"):
+        build(tmp_path / "mine")
+
+
+def test_cli_list_motion_files(clip_factory, tmp_path):
+    from unitracker.motion.io import save_clip
+
+    for k in range(3):
+        save_clip(clip_factory(name=f"mine/{k}", seed=k, frame_count=60), tmp_path / f"{k}.npz")
+    result = run_train("dataset.py", "list", "--families", "--no-real", "--motions", str(tmp_path), timeout=120)
+    assert "other" in result.stdout and "total" in result.stdout, result.stdout

@@ -40,6 +40,7 @@ __all__ = [
     "FileFormat",
     "detect_format",
     "load_clip",
+    "load_motion_files",
     "read_clip",
     "resample_clip",
     "resample_coordinates",
@@ -379,6 +380,36 @@ def load_clip(
     path = Path(path)
     return read_clip(_read_bytes(path), origin=str(path), name=name, source=source, licence=licence,
                      csv_fps=csv_fps, kinematics=kinematics, config=config)
+
+
+MOTION_FILE_SUFFIXES = (".npz", ".csv")
+"""What :func:`load_motion_files` looks for in a directory."""
+
+
+def load_motion_files(paths, *, csv_fps: float = CSV_DEFAULT_FPS, kinematics=None) -> list[MotionClip]:
+    """The clips of motion files, and of every ``.npz`` and ``.csv`` file below directories, in path order.
+
+    Args:
+        paths: Files and directories (searched recursively).
+        csv_fps: Frame rate [Hz] of the CSV files.
+        kinematics: A :class:`unitracker.motion.fk.G1Kinematics` (default: a shared one).
+
+    Raises:
+        MotionFileError: for a path that does not exist, a directory without motion files, or the first file that
+            cannot be read (its error names it).
+    """
+    files = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            found = sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in MOTION_FILE_SUFFIXES)
+            if not found:
+                raise MotionFileError(f"{path}: a directory without {' or '.join(MOTION_FILE_SUFFIXES)} motion files")
+            files += found
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise MotionFileError(f"{path}: no such motion file or directory")
+    return [load_clip(p, csv_fps=csv_fps, kinematics=kinematics) for p in files]
 
 
 def write_atomic(path: str | Path, write) -> None:
