@@ -105,9 +105,12 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 def quat_continuous(q: np.ndarray) -> np.ndarray:
     """Flip signs along axis 0 so that consecutive quaternions have a non-negative dot product."""
     q = np.array(q, copy=True)
-    for t in range(1, q.shape[0]):
-        flip = np.sum(q[t] * q[t - 1], axis=-1) < 0.0
-        q[t][flip] *= -1.0
+    if q.shape[0] < 2:
+        return q
+    # q[t] keeps its sign when it points the same way as q[t-1] after that one's flip: the signs are a running
+    # product of the neighbours' dot-product signs.
+    apart = np.sum(q[1:] * q[:-1], axis=-1) < 0.0
+    q[1:] *= np.cumprod(np.where(apart, -1.0, 1.0), axis=0)[..., None]
     return q
 
 

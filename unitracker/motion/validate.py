@@ -187,25 +187,26 @@ def _check_velocities(clip: MotionClip, kinematics, tolerance: float, fail) -> N
         return
     joint_vel, lin_vel, ang_vel = finite_difference_velocities(clip.fps, clip.joint_pos, clip.body_pos_w,
                                                                clip.body_quat_w)
-    to_body = quat_conjugate(clip.body_quat_w)
-    com_lever = quat_rotate(clip.body_quat_w, np.broadcast_to(kinematics.body_com_offsets, lin_vel.shape))
+    quat = clip.body_quat_w
     body_frame = "in the body frame (unitracker's velocities are in the world frame)"
+    # The conventions a file may have used instead, computed only for a field that is off.
     fields = {
-        "joint_vel": (joint_vel, {}),
-        "body_lin_vel_w": (lin_vel, {
-            "the velocity of the centre of mass (unitracker's is the link origin's)":
-                lin_vel + np.cross(ang_vel, com_lever),
-            body_frame: quat_rotate(to_body, lin_vel)}),
-        "body_ang_vel_w": (ang_vel, {body_frame: quat_rotate(to_body, ang_vel)}),
+        "joint_vel": (joint_vel, lambda: {}),
+        "body_lin_vel_w": (lin_vel, lambda: {
+            "the velocity of the centre of mass (unitracker's is the link origin's)": lin_vel + np.cross(
+                ang_vel, quat_rotate(quat, np.broadcast_to(kinematics.body_com_offsets, lin_vel.shape))),
+            body_frame: quat_rotate(quat_conjugate(quat), lin_vel)}),
+        "body_ang_vel_w": (ang_vel, lambda: {body_frame: quat_rotate(quat_conjugate(quat), ang_vel)}),
     }
     for key, (derived, conventions) in fields.items():
         stored = getattr(clip, key)
         error = _relative_rms(stored, derived)
         if error <= _VELOCITY_MATCH:
             continue
+        conventions = conventions()
         scale = float(np.sum(stored * derived) / max(np.sum(derived**2), 1e-12))
         if abs(scale) > 0.1 and abs(scale - 1.0) > 0.1:
-            conventions = conventions | {
+            conventions |= {
                 f"{scale:.3g} times the derivative of the stored poses (degrees give 57.3, velocities computed at "
                 f"another frame rate that rate over the file's)": scale * derived}
         for convention, expected in conventions.items():
