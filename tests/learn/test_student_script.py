@@ -75,8 +75,7 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
         load_checkpoint(checkpoint_path, layout=layout)
 
     # The evaluator's loader rebuilds the deployed student (prior mean) from the checkpoint alone.
-    student = load_student(checkpoint_path, EnvConfig().obs_layout,
-                           "cpu")
+    student = load_student(checkpoint_path, EnvConfig().obs_layout, "cpu")
     student_obs = torch.randn(3, student.normalizer.mean.shape[0], generator=torch.Generator().manual_seed(0))
     action = student(student_obs)
     assert action.shape == (3, len(robot.ACTUATED_JOINT_NAMES)) and torch.isfinite(action).all()
