@@ -16,7 +16,10 @@ left of the full step is ``physics_share_of_env_step``). Zero actions make every
 every few steps: the worst case of the reset stages. With ``--policy`` the same env is also stepped with a trained
 policy's actions (computed outside the timed step, which is timed between syncs), the training regime of tracking
 robots and rare resets; its ratio is to the same physics-only run, and physics-only with robots standing under stiff
-PD (``physics`` mode's setting, two feet in contact as in tracking) is printed beside it. ``reference``: the
+PD (``physics`` mode's setting, two feet in contact as in tracking) is printed beside it; then the same steps are
+timed in three parts (the stages before the physics, the physics, the stages after: one graph each, CUDA events
+between), which splits the step into the physics of the very states the env visits and the env's own kernels, so
+the physics share is the env step's rate over physics alone in those states. ``reference``: the
 reference-window kernel and time advance (k future frames) over the default dataset. ``ppo``: the teacher's PPO
 iteration on the env (the stage-1 networks and defaults, from ``--policy``'s weights when given): its rollout
 (policy, env steps and storage) and its update timed apart, the update with float32 and with TF32 matmuls, beside
@@ -225,10 +228,63 @@ def _time_policy_steps(env, act, obs, steps: int, device) -> tuple[float, int, d
     return elapsed, int(ended), obs
 
 
+def _split_step(env, device) -> list:
+    """The env's control step as three callables: its stages before the physics, the physics, its stages after;
+    each one captured graph, as the env's whole step is. Run in order they are :meth:`TrackingEnv.step` without the
+    copy of the actions."""
+    stages = env.stages()
+    at = [name for name, _ in stages].index("physics")
+
+    def sequence(part):
+        def run():
+            for _, stage in part:
+                stage()
+        return run
+
+    graphs = []
+    for call in (sequence(stages[:at]), sequence(stages[at:at + 1]), sequence(stages[at + 1:])):
+        with wp.ScopedCapture(device=device) as capture:
+            call()
+        graphs.append(capture.graph)
+    return [lambda graph=graph: wp.capture_launch(graph) for graph in graphs]
+
+
+def _time_split_policy_steps(env, act, obs, steps: int, device) -> tuple[float, float]:
+    """Step ``env`` ``steps`` times from ``obs`` with ``act``'s actions, the physics and the env's own stages timed
+    apart (CUDA events between the three graphs of :func:`_split_step`). Returns the seconds in the physics and in
+    the env's own stages: the physics of exactly the states the env visits, which no physics-only run reproduces."""
+    import torch
+
+    parts = _split_step(env, device)
+    if device.is_cuda:
+        marks = [wp.Event(device, enable_timing=True) for _ in range(len(parts) + 1)]
+        mark = lambda k: wp.record_event(marks[k])  # noqa: E731
+        seconds = lambda a, b: wp.get_event_elapsed_time(marks[a], marks[b]) / 1e3  # noqa: E731
+    else:
+        marks = [0.0] * (len(parts) + 1)
+        mark = lambda k: marks.__setitem__(k, time.perf_counter())  # noqa: E731
+        seconds = lambda a, b: marks[b] - marks[a]  # noqa: E731
+    physics_s = own_s = 0.0
+    with torch.inference_mode():
+        for _ in range(steps):
+            env.action.copy_(act(obs))
+            wp.synchronize_device(device)
+            mark(0)
+            for k, part in enumerate(parts):
+                part()
+                mark(k + 1)
+            wp.synchronize_device(device)
+            physics_s += seconds(1, 2)
+            own_s += seconds(0, 1) + seconds(2, 3)
+            obs = env.obs
+    return physics_s, own_s
+
+
 def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -> dict:
     """The env stepped by ``args.policy`` from a fresh reset: steps/s (each step timed between syncs, the policy
     outside) and its ratio to ``physics_rate`` (physics-only control steps/s of the same run), the fraction of
-    env-steps that ended an episode, and physics-only with robots standing under stiff PD."""
+    env-steps that ended an episode, the physics and the env's own stages of further such steps timed apart, and
+    physics-only with robots standing under stiff PD."""
     import torch
 
     from unitracker.eval.policies import policy_from_checkpoint
@@ -238,7 +294,9 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
     with torch.inference_mode():
         for _ in range(args.warmup_steps):
             obs = env.step(act(obs))[0]
-    elapsed, ended, _ = _time_policy_steps(env, act, obs, args.steps, wp.get_device(args.device))
+    device = wp.get_device(args.device)
+    elapsed, ended, obs = _time_policy_steps(env, act, obs, args.steps, device)
+    physics_s, own_s = _time_split_policy_steps(env, act, obs, args.steps, device)
     standing = measure_physics(args, world_count, gain_scale=args.gain_scale)
     rate = world_count * args.steps / elapsed
     return {
@@ -246,6 +304,9 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
         "policy_env_over_physics": rate / physics_rate,
         "standing_physics_control_steps_per_s": standing["control_steps_per_s"],
         "policy_episode_end_fraction": ended / (world_count * args.steps),
+        "policy_ms_physics": 1e3 * physics_s / args.steps,
+        "policy_ms_env_kernels": 1e3 * own_s / args.steps,
+        "policy_physics_share_of_env_step": physics_s / (physics_s + own_s),
     }
 
 
@@ -339,6 +400,9 @@ def main(args: Args) -> None:
                           f"ratio {r['policy_env_over_physics']:.2f} (physics with robots standing: "
                           f"{r['standing_physics_control_steps_per_s']:,.0f}/s), episodes ending on "
                           f"{100 * r['policy_episode_end_fraction']:.2f} % of env-steps")
+                    print(f"        timed apart: physics {r['policy_ms_physics']:.3f} ms, env kernels "
+                          f"{r['policy_ms_env_kernels']:.3f} ms per step; the env step runs at "
+                          f"{r['policy_physics_share_of_env_step']:.2f} of physics alone in the same states")
         elif args.mode == "ppo":
             results = [measure_ppo(args, n, library) for n in args.num_envs]
             print(f"stage-1 PPO on {device} ({args.sim.solver_settings()}), samples/s")

@@ -27,6 +27,9 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     assert 0.0 <= row["policy_episode_end_fraction"] <= 1.0
     assert row["ms_env_kernels"] > 0
     assert row["physics_share_of_env_step"] == pytest.approx(1.0 - row["ms_env_kernels"] / row["ms_per_env_step"])
+    assert row["policy_ms_physics"] > 0 and row["policy_ms_env_kernels"] > 0
+    assert row["policy_physics_share_of_env_step"] == pytest.approx(
+        row["policy_ms_physics"] / (row["policy_ms_physics"] + row["policy_ms_env_kernels"]))
     assert set(row["stage_ms"]) >= {"actions", "physics", "reference", "dones_rewards", "observations", "resets",
                                     "student_obs"}
 
@@ -44,3 +47,30 @@ def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, ca
         assert row[f"ppo_samples_per_s_{precision}"] == pytest.approx(1.0 / (1.0 / collect + 1.0 / update))
         assert row[f"ppo_over_env_{precision}"] == pytest.approx(row[f"ppo_samples_per_s_{precision}"]
                                                                  / row["env_steps_per_s"])
+
+
+def test_the_split_step_is_the_env_step(train_script, env_clips, device):
+    """The three parts that time the physics apart from the env's own stages make exactly one env step."""
+    import numpy as np
+    import torch
+    import warp as wp
+
+    from unitracker.env import TrackingEnv, teacher_env_config
+    from unitracker.motion.library import MotionLibrary
+
+    bench = train_script("bench")
+    config = teacher_env_config(4)
+    whole, split = (TrackingEnv(config, MotionLibrary.from_clips(env_clips, device=device), device=device)
+                    for _ in range(2))
+    whole.reset(), split.reset()
+    parts = bench._split_step(split, wp.get_device(device))
+    for step in range(12):  # random actions: robots fall, so resets run inside the parts too
+        actions = 0.5 * torch.randn(4, 23, generator=torch.Generator().manual_seed(step))
+        whole.step(actions)
+        split.action.copy_(actions)
+        for part in parts:
+            part()
+    for key in ("teacher", "critic", "student"):
+        np.testing.assert_array_equal(split.obs[key].numpy(), whole.obs[key].numpy(), err_msg=key)
+    np.testing.assert_array_equal(split.reward.numpy(), whole.reward.numpy())
+    np.testing.assert_array_equal(split.sim.state.joint_q.numpy(), whole.sim.state.joint_q.numpy())
