@@ -370,55 +370,69 @@ def measure_reference(args: Args, world_count: int, library) -> dict:
     return {"num_envs": world_count, **result}
 
 
+def _physics_rows(r: dict, args: Args) -> list[str]:
+    return [f"{r['num_envs']:>7} {r['physics_steps_per_s']:>16,.0f} {r['control_steps_per_s']:>16,.0f} "
+            f"{r['ms_per_control_step']:>16.2f} {r['gpu_mem_mb'] or float('nan'):>8.0f}"]
+
+
+def _env_rows(r: dict, args: Args) -> list[str]:
+    rows = [f"{r['num_envs']:>7} {r['env_steps_per_s']:>14,.0f} {r['physics_control_steps_per_s']:>16,.0f} "
+            f"{r['env_over_physics']:>6.2f} {r['gpu_mem_mb_per_1k_envs'] or float('nan'):>11.1f}",
+            f"        env kernels (all but physics, one graph): {r['ms_env_kernels']:.3f} ms of "
+            f"{r['ms_per_env_step']:.3f} ms per step; physics share {r['physics_share_of_env_step']:.2f}",
+            "        stage ms: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items())]
+    if args.policy is not None:
+        rows += [f"        with {args.policy.name}: {r['policy_env_steps_per_s']:,.0f} env steps/s, "
+                 f"ratio {r['policy_env_over_physics']:.2f} (physics with robots standing: "
+                 f"{r['standing_physics_control_steps_per_s']:,.0f}/s), episodes ending on "
+                 f"{100 * r['policy_episode_end_fraction']:.2f} % of env-steps",
+                 f"        timed apart: physics {r['policy_ms_physics']:.3f} ms, env kernels "
+                 f"{r['policy_ms_env_kernels']:.3f} ms per step; the env step runs at "
+                 f"{r['policy_physics_share_of_env_step']:.2f} of physics alone in the same states"]
+    return rows
+
+
+def _ppo_rows(r: dict, args: Args) -> list[str]:
+    return [f"{r['num_envs']:>7} {r['env_steps_per_s']:>10,.0f} {r['collect_samples_per_s']:>10,.0f} "
+            f"{r['update_samples_per_s_fp32']:>12,.0f} {r['update_samples_per_s_tf32']:>12,.0f} "
+            f"{r['ppo_samples_per_s_fp32']:>10,.0f} {r['ppo_samples_per_s_tf32']:>10,.0f} "
+            f"{r['ppo_over_env_fp32']:>11.2f} {r['ppo_over_env_tf32']:>11.2f}"]
+
+
 def main(args: Args) -> None:
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     wp.init()
     device = wp.get_device(args.device)
+    gain_scale = args.gain_scale if args.mode == "physics" else args.sim.gain_scale
+    settings = dataclasses.replace(args.sim, gain_scale=gain_scale).solver_settings()
     if args.mode == "physics":
-        results = [measure_physics(args, n, args.gain_scale) for n in args.num_envs]
-        settings = dataclasses.replace(args.sim, gain_scale=args.gain_scale).solver_settings()
-        print(f"physics throughput on {device} ({settings})")
-        print(f"{'envs':>7} {'physics steps/s':>16} {'control steps/s':>16} {'ms/control step':>16} {'GPU MB':>8}")
-        for r in results:
-            print(f"{r['num_envs']:>7} {r['physics_steps_per_s']:>16,.0f} {r['control_steps_per_s']:>16,.0f} "
-                  f"{r['ms_per_control_step']:>16.2f} {r['gpu_mem_mb'] or float('nan'):>8.0f}")
+        measure = lambda n: measure_physics(args, n, args.gain_scale)  # noqa: E731
+        header = [f"physics throughput on {device} ({settings})",
+                  f"{'envs':>7} {'physics steps/s':>16} {'control steps/s':>16} {'ms/control step':>16} {'GPU MB':>8}"]
+        rows = _physics_rows
     else:
         library = _train_library(args, device)
         print(f"motion library: {library.describe()}")
         if args.mode == "env":
-            results = [measure_env(args, n, library) for n in args.num_envs]
-            print(f"env throughput on {device} ({args.sim.solver_settings()})")
-            print(f"{'envs':>7} {'env steps/s':>14} {'physics steps/s':>16} {'ratio':>6} {'MB/1k envs':>11}")
-            for r in results:
-                print(f"{r['num_envs']:>7} {r['env_steps_per_s']:>14,.0f} {r['physics_control_steps_per_s']:>16,.0f} "
-                      f"{r['env_over_physics']:>6.2f} {r['gpu_mem_mb_per_1k_envs'] or float('nan'):>11.1f}")
-                print(f"        env kernels (all but physics, one graph): {r['ms_env_kernels']:.3f} ms of "
-                      f"{r['ms_per_env_step']:.3f} ms per step; physics share {r['physics_share_of_env_step']:.2f}")
-                print("        stage ms: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items()))
-                if args.policy is not None:
-                    print(f"        with {args.policy.name}: {r['policy_env_steps_per_s']:,.0f} env steps/s, "
-                          f"ratio {r['policy_env_over_physics']:.2f} (physics with robots standing: "
-                          f"{r['standing_physics_control_steps_per_s']:,.0f}/s), episodes ending on "
-                          f"{100 * r['policy_episode_end_fraction']:.2f} % of env-steps")
-                    print(f"        timed apart: physics {r['policy_ms_physics']:.3f} ms, env kernels "
-                          f"{r['policy_ms_env_kernels']:.3f} ms per step; the env step runs at "
-                          f"{r['policy_physics_share_of_env_step']:.2f} of physics alone in the same states")
+            measure = lambda n: measure_env(args, n, library)  # noqa: E731
+            header = [f"env throughput on {device} ({settings})",
+                      f"{'envs':>7} {'env steps/s':>14} {'physics steps/s':>16} {'ratio':>6} {'MB/1k envs':>11}"]
+            rows = _env_rows
         elif args.mode == "ppo":
-            results = [measure_ppo(args, n, library) for n in args.num_envs]
-            print(f"stage-1 PPO on {device} ({args.sim.solver_settings()}), samples/s")
-            print(f"{'envs':>7} {'env only':>10} {'rollout':>10} {'update fp32':>12} {'update tf32':>12} "
-                  f"{'PPO fp32':>10} {'PPO tf32':>10} {'ratio fp32':>11} {'ratio tf32':>11}")
-            for r in results:
-                print(f"{r['num_envs']:>7} {r['env_steps_per_s']:>10,.0f} {r['collect_samples_per_s']:>10,.0f} "
-                      f"{r['update_samples_per_s_fp32']:>12,.0f} {r['update_samples_per_s_tf32']:>12,.0f} "
-                      f"{r['ppo_samples_per_s_fp32']:>10,.0f} {r['ppo_samples_per_s_tf32']:>10,.0f} "
-                      f"{r['ppo_over_env_fp32']:>11.2f} {r['ppo_over_env_tf32']:>11.2f}")
+            measure = lambda n: measure_ppo(args, n, library)  # noqa: E731
+            header = [f"stage-1 PPO on {device} ({settings}), samples/s",
+                      f"{'envs':>7} {'env only':>10} {'rollout':>10} {'update fp32':>12} {'update tf32':>12} "
+                      f"{'PPO fp32':>10} {'PPO tf32':>10} {'ratio fp32':>11} {'ratio tf32':>11}"]
+            rows = _ppo_rows
         else:
-            results = [measure_reference(args, n, library) for n in args.num_envs]
-            for r in results:
-                print(json.dumps(r))
-    gain_scale = args.gain_scale if args.mode == "physics" else args.sim.gain_scale
-    settings = dataclasses.replace(args.sim, gain_scale=gain_scale).solver_settings()
+            measure = lambda n: measure_reference(args, n, library)  # noqa: E731
+            header, rows = [], lambda r, _: [json.dumps(r)]  # noqa: E731
+    if header:
+        print("\n".join(header), flush=True)
+    results = []
+    for world_count in args.num_envs:  # each size's rows as soon as it is measured: a run cut short keeps them
+        results.append(measure(world_count))
+        print("\n".join(rows(results[-1], args)), flush=True)
     print(json.dumps({"device": str(device), "mode": args.mode, "solver": settings, "results": results}))
 
 
