@@ -19,7 +19,9 @@ robots and rare resets; its ratio is to the same physics-only run, and physics-o
 PD (``physics`` mode's setting, two feet in contact as in tracking) is printed beside it; then the same steps are
 timed in three parts (the stages before the physics, the physics, the stages after: one graph each, CUDA events
 between), which splits the step into the physics of the very states the env visits and the env's own kernels, so
-the physics share is the env step's rate over physics alone in those states. ``reference``: the
+the physics share is the env step's rate over physics alone in those states. For each of these regimes the solver's
+load is printed too (constraint rows, contacts and iterations per world, :class:`SolverLoad`): what makes the same
+physics cost more in one set of states than another. ``reference``: the
 reference-window kernel and time advance (k future frames) over the default dataset. ``ppo``: the teacher's PPO
 iteration on the env (the stage-1 networks and defaults, from ``--policy``'s weights when given): its rollout
 (policy, env steps and storage) and its update timed apart, the update with float32 and with TF32 matmuls, beside
@@ -41,6 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import tyro
 import warp as wp
 
@@ -93,6 +96,36 @@ def _timed(step, steps: int, device) -> float:
     return time.perf_counter() - start
 
 
+class SolverLoad:
+    """What the MuJoCo-Warp solver had to do at the last substep of the control steps it observes, per world: its
+    constraint rows (``nefc``, of ``njmax``), contacts (of ``nconmax``) and iterations (of ``iterations``). The
+    physics' cost follows them, so they tell why the same solver runs slower in one set of states than in another.
+    The solver iterates until its last world has converged, so on a GPU the step's cost follows the largest
+    iteration count over the worlds (``*_step_max_mean``: its mean over the observed steps) more than the mean.
+    Each observation reads the device (a sync): call it outside timed steps."""
+
+    def __init__(self):
+        self.rows, self.contacts, self.iterations = [], [], []
+
+    def observe(self, sim: Simulator) -> None:
+        data = sim.solver.mjw_data
+        n = sim.world_count
+        contact_count = min(int(data.nacon.numpy()[0]), data.contact.worldid.shape[0])
+        self.rows.append(data.nefc.numpy()[:n].copy())
+        self.iterations.append(data.solver_niter.numpy()[:n].copy())
+        self.contacts.append(np.bincount(data.contact.worldid.numpy()[:contact_count], minlength=n)[:n])
+
+    def summary(self, prefix: str) -> dict:
+        out = {}
+        for name, values in (("constraint_rows", self.rows), ("contacts", self.contacts),
+                             ("solver_iterations", self.iterations)):
+            values = np.stack(values)  # [steps, worlds]
+            out[f"{prefix}{name}_mean"] = float(values.mean())
+            out[f"{prefix}{name}_step_max_mean"] = float(values.max(axis=1).mean())
+            out[f"{prefix}{name}_max"] = int(values.max())
+        return out
+
+
 def measure_physics(args: Args, world_count: int, gain_scale: float) -> dict:
     """Time the captured physics-only control step at one world count."""
     device = wp.get_device(args.device)
@@ -104,6 +137,10 @@ def measure_physics(args: Args, world_count: int, gain_scale: float) -> dict:
         sim.step()
     elapsed = _timed(sim.step, args.steps, device)
     used = _used_mb(device)
+    load = SolverLoad()
+    for _ in range(args.profile_steps):
+        sim.step()
+        load.observe(sim)
     result = {
         "num_envs": world_count,
         "physics_steps_per_s": world_count * args.steps * config.decimation / elapsed,
@@ -111,6 +148,7 @@ def measure_physics(args: Args, world_count: int, gain_scale: float) -> dict:
         "ms_per_control_step": 1e3 * elapsed / args.steps,
         "gpu_mem_mb": None if used is None else used - before,
         "overflowed_worlds": int((sim.overflow.numpy() != 0).sum()),
+        **load.summary(""),
     }
     del sim
     gc.collect()
@@ -149,8 +187,8 @@ def _time_env_kernels(env, steps: int, device) -> float:
     return _timed(step, steps, device) / steps
 
 
-def _profile_env(env, steps: int, device) -> tuple[dict, dict]:
-    """Mean ms per stage over eager steps, and on CUDA the mean ms per kernel."""
+def _profile_env(env, steps: int, device, load: SolverLoad) -> tuple[dict, dict]:
+    """Mean ms per stage over eager steps, and on CUDA the mean ms per kernel; ``load`` observes each step."""
     stage_ms: dict[str, float] = defaultdict(float)
     kernel_ms: dict[str, float] = defaultdict(float)
     if device.is_cuda:
@@ -162,6 +200,8 @@ def _profile_env(env, steps: int, device) -> tuple[dict, dict]:
             stage()
             wp.synchronize_device(device)
             stage_ms[name] += 1e3 * (time.perf_counter() - start) / steps
+            if name == "physics":
+                load.observe(env.sim)
     if device.is_cuda:
         for record in wp.timing_end():
             kernel_ms[record.name[:80]] += record.elapsed / steps
@@ -185,7 +225,8 @@ def measure_env(args: Args, world_count: int, library) -> dict:
         env.step(zeros)
     elapsed = _timed(env.step, args.steps, device)
     used = _used_mb(device)
-    stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device)
+    load = SolverLoad()
+    stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device, load)
     kernels_s = _time_env_kernels(env, args.steps, device)
     env_rate = world_count * args.steps / elapsed
     tracking = {} if args.policy is None else measure_policy_env(args, env, world_count,
@@ -203,6 +244,11 @@ def measure_env(args: Args, world_count: int, library) -> dict:
         "gpu_mem_mb_per_1k_envs": None if used is None else (used - before) * 1000 / world_count,
         "stage_ms": stage_ms,
         "kernel_ms": kernel_ms,
+        **load.summary("env_"),
+        **{f"physics_{k}": v for k, v in physics.items() if k.startswith(("constraint", "contacts", "solver"))},
+        "njmax": args.sim.njmax,
+        "nconmax": args.sim.nconmax,
+        "solver_iteration_limit": args.sim.iterations,
         **tracking,
     }
     del env
@@ -249,10 +295,11 @@ def _split_step(env, device) -> list:
     return [lambda graph=graph: wp.capture_launch(graph) for graph in graphs]
 
 
-def _time_split_policy_steps(env, act, obs, steps: int, device) -> tuple[float, float]:
+def _time_split_policy_steps(env, act, obs, steps: int, device, load: SolverLoad) -> tuple[float, float]:
     """Step ``env`` ``steps`` times from ``obs`` with ``act``'s actions, the physics and the env's own stages timed
     apart (CUDA events between the three graphs of :func:`_split_step`). Returns the seconds in the physics and in
-    the env's own stages: the physics of exactly the states the env visits, which no physics-only run reproduces."""
+    the env's own stages: the physics of exactly the states the env visits, which no physics-only run reproduces.
+    ``load`` observes the solver after each step's physics."""
     import torch
 
     parts = _split_step(env, device)
@@ -273,6 +320,8 @@ def _time_split_policy_steps(env, act, obs, steps: int, device) -> tuple[float, 
             for k, part in enumerate(parts):
                 part()
                 mark(k + 1)
+                if k == 1:
+                    load.observe(env.sim)  # after the physics' end mark, before the resets move robots
             wp.synchronize_device(device)
             physics_s += seconds(1, 2)
             own_s += seconds(0, 1) + seconds(2, 3)
@@ -296,7 +345,8 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
             obs = env.step(act(obs))[0]
     device = wp.get_device(args.device)
     elapsed, ended, obs = _time_policy_steps(env, act, obs, args.steps, device)
-    physics_s, own_s = _time_split_policy_steps(env, act, obs, args.steps, device)
+    load = SolverLoad()
+    physics_s, own_s = _time_split_policy_steps(env, act, obs, args.steps, device, load)
     standing = measure_physics(args, world_count, gain_scale=args.gain_scale)
     rate = world_count * args.steps / elapsed
     return {
@@ -307,6 +357,8 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
         "policy_ms_physics": 1e3 * physics_s / args.steps,
         "policy_ms_env_kernels": 1e3 * own_s / args.steps,
         "policy_physics_share_of_env_step": physics_s / (physics_s + own_s),
+        **load.summary("policy_"),
+        **{f"standing_{k}": v for k, v in standing.items() if k.startswith(("constraint", "contacts", "solver"))},
     }
 
 
@@ -389,6 +441,14 @@ def _env_rows(r: dict, args: Args) -> list[str]:
                  f"        timed apart: physics {r['policy_ms_physics']:.3f} ms, env kernels "
                  f"{r['policy_ms_env_kernels']:.3f} ms per step; the env step runs at "
                  f"{r['policy_physics_share_of_env_step']:.2f} of physics alone in the same states"]
+    regimes = [("physics-only", "physics_"), ("zero actions", "env_")]
+    if args.policy is not None:
+        regimes += [(args.policy.name, "policy_"), ("standing", "standing_")]
+    rows.append(f"        solver per world at the last substep, mean / step's max / max (constraint rows of "
+                f"{r['njmax']}, contacts of {r['nconmax']}, iterations of {r['solver_iteration_limit']}):")
+    rows += [f"          {label:>14}: " + ", ".join(
+        f"{r[f'{prefix}{name}_mean']:.1f} / {r[f'{prefix}{name}_step_max_mean']:.1f} / {r[f'{prefix}{name}_max']}"
+        for name in ("constraint_rows", "contacts", "solver_iterations")) for label, prefix in regimes]
     return rows
 
 

@@ -30,6 +30,12 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     assert row["policy_ms_physics"] > 0 and row["policy_ms_env_kernels"] > 0
     assert row["policy_physics_share_of_env_step"] == pytest.approx(
         row["policy_ms_physics"] / (row["policy_ms_physics"] + row["policy_ms_env_kernels"]))
+    for prefix in ("physics_", "env_", "policy_", "standing_"):  # the solver's load in each regime
+        for name, limit in (("constraint_rows", row["njmax"]), ("contacts", row["nconmax"]),
+                            ("solver_iterations", row["solver_iteration_limit"])):
+            mean, step_max, top = (row[f"{prefix}{name}_{stat}"] for stat in ("mean", "step_max_mean", "max"))
+            assert 0 <= mean <= step_max <= top <= limit, (prefix, name)
+        assert row[f"{prefix}contacts_mean"] > 0, prefix  # feet on the ground in every regime
     assert set(row["stage_ms"]) >= {"actions", "physics", "reference", "dones_rewards", "observations", "resets",
                                     "student_obs"}
 
