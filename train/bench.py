@@ -299,7 +299,8 @@ def _time_split_policy_steps(env, act, obs, steps: int, device, load: SolverLoad
     """Step ``env`` ``steps`` times from ``obs`` with ``act``'s actions, the physics and the env's own stages timed
     apart (CUDA events between the three graphs of :func:`_split_step`). Returns the seconds in the physics and in
     the env's own stages: the physics of exactly the states the env visits, which no physics-only run reproduces.
-    ``load`` observes the solver after each step's physics."""
+    ``load`` observes the solver after each step, outside the marks (its counts are the physics' last substep's;
+    the resets after the physics leave them alone)."""
     import torch
 
     parts = _split_step(env, device)
@@ -320,9 +321,8 @@ def _time_split_policy_steps(env, act, obs, steps: int, device, load: SolverLoad
             for k, part in enumerate(parts):
                 part()
                 mark(k + 1)
-                if k == 1:
-                    load.observe(env.sim)  # after the physics' end mark, before the resets move robots
             wp.synchronize_device(device)
+            load.observe(env.sim)  # after the last mark: its device reads must not fall between two marks
             physics_s += seconds(1, 2)
             own_s += seconds(0, 1) + seconds(2, 3)
             obs = env.obs
