@@ -24,7 +24,7 @@ load is printed too (constraint rows, contacts and iterations per world, :class:
 physics cost more in one set of states than another. ``reference``: the
 reference-window kernel and time advance (k future frames) over the default dataset. ``ppo``: the teacher's PPO
 iteration on the env (the stage-1 networks and defaults, from ``--policy``'s weights when given): its rollout
-(policy, env steps and storage) and its update timed apart, the update with float32 and with TF32 matmuls, beside
+(policy, env steps and storage) and its update timed apart, both with float32 and with TF32 matmuls, beside
 the same env stepped by the same policy alone (the policy outside the timed steps), so that the PPO samples/s of
 training compare with the env-only rate at the same env count.
 Env-steps count robots: 4096 envs stepped once make 4096 env-steps. The last line printed is one JSON object. A
@@ -385,31 +385,33 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
         ppo.actor_critic.load_state_dict(learner["actor_critic"])
         ppo.normalizers.load_state_dict(learner["normalizers"])
     samples = ppo.config.steps_per_env * world_count
-    obs = ppo.collect(env, env.reset())  # warm-up: kernel compiles, graph capture
-    collect_s = 0.0
-    for _ in range(args.iterations):
-        wp.synchronize_device(device)
-        start = time.perf_counter()
-        obs = ppo.collect(env, obs)
-        wp.synchronize_device(device)
-        collect_s += (time.perf_counter() - start) / args.iterations
-    update_s, precision = {}, (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32)
+    obs = env.reset()
+    collect_s, update_s = {}, {}
+    precision = (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32)
     try:
-        for name, tf32 in (("fp32", False), ("tf32", True)):
+        for name, tf32 in (("fp32", False), ("tf32", True)):  # the rollout's networks too run at the precision
             torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = tf32
-            ppo.update()  # warm-up: cuBLAS picks its kernels for these shapes
+            obs = ppo.collect(env, obs)  # warm-up: kernel compiles, graph capture, cuBLAS's choice of kernels
+            ppo.update()
+            collect_s[name] = 0.0
+            for _ in range(args.iterations):
+                wp.synchronize_device(device)
+                start = time.perf_counter()
+                obs = ppo.collect(env, obs)
+                wp.synchronize_device(device)
+                collect_s[name] += (time.perf_counter() - start) / args.iterations
             update_s[name] = _timed(ppo.update, args.iterations, device) / args.iterations
     finally:
         torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = precision
     env_steps = args.iterations * ppo.config.steps_per_env
     env_s = _time_policy_steps(env, ppo.act_inference, obs, env_steps, device)[0]
     env_rate = world_count * env_steps / env_s
-    result = {"num_envs": world_count, "samples_per_iteration": samples, "env_steps_per_s": env_rate,
-              "collect_samples_per_s": samples / collect_s}
+    result = {"num_envs": world_count, "samples_per_iteration": samples, "env_steps_per_s": env_rate}
     for name, seconds in update_s.items():
+        result[f"collect_samples_per_s_{name}"] = samples / collect_s[name]
         result[f"update_samples_per_s_{name}"] = samples / seconds
-        result[f"ppo_samples_per_s_{name}"] = samples / (collect_s + seconds)
-        result[f"ppo_over_env_{name}"] = samples / (collect_s + seconds) / env_rate
+        result[f"ppo_samples_per_s_{name}"] = samples / (collect_s[name] + seconds)
+        result[f"ppo_over_env_{name}"] = samples / (collect_s[name] + seconds) / env_rate
     del ppo, env
     gc.collect()
     return result
@@ -453,10 +455,11 @@ def _env_rows(r: dict, args: Args) -> list[str]:
 
 
 def _ppo_rows(r: dict, args: Args) -> list[str]:
-    return [f"{r['num_envs']:>7} {r['env_steps_per_s']:>10,.0f} {r['collect_samples_per_s']:>10,.0f} "
-            f"{r['update_samples_per_s_fp32']:>12,.0f} {r['update_samples_per_s_tf32']:>12,.0f} "
-            f"{r['ppo_samples_per_s_fp32']:>10,.0f} {r['ppo_samples_per_s_tf32']:>10,.0f} "
-            f"{r['ppo_over_env_fp32']:>11.2f} {r['ppo_over_env_tf32']:>11.2f}"]
+    return [f"{r['num_envs']:>7} {r['env_steps_per_s']:>10,.0f} " + " ".join(
+        f"{r[f'{key}_{name}']:>{width},.{digits}f}"
+        for key, width, digits in (("collect_samples_per_s", 12, 0), ("update_samples_per_s", 12, 0),
+                                   ("ppo_samples_per_s", 10, 0), ("ppo_over_env", 11, 2))
+        for name in ("fp32", "tf32"))]
 
 
 def main(args: Args) -> None:
@@ -481,8 +484,8 @@ def main(args: Args) -> None:
         elif args.mode == "ppo":
             measure = lambda n: measure_ppo(args, n, library)  # noqa: E731
             header = [f"stage-1 PPO on {device} ({settings}), samples/s",
-                      f"{'envs':>7} {'env only':>10} {'rollout':>10} {'update fp32':>12} {'update tf32':>12} "
-                      f"{'PPO fp32':>10} {'PPO tf32':>10} {'ratio fp32':>11} {'ratio tf32':>11}"]
+                      f"{'envs':>7} {'env only':>10} {'rollout fp32':>12} {'rollout tf32':>12} {'update fp32':>12} "
+                      f"{'update tf32':>12} {'PPO fp32':>10} {'PPO tf32':>10} {'ratio fp32':>11} {'ratio tf32':>11}"]
             rows = _ppo_rows
         else:
             measure = lambda n: measure_reference(args, n, library)  # noqa: E731

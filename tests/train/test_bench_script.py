@@ -1,5 +1,5 @@
 """train/bench.py's env and ppo modes at a tiny CPU size: the env mode measures the zero-action env, the
-policy-driven env and both physics baselines; the ppo mode the rollout, the update at both precisions and the env
+policy-driven env and both physics baselines; the ppo mode the rollout and the update at both precisions and the env
 alone. Both report in their JSON last line. (Smoke tests of the script, not timings.)"""
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, ca
     (row,) = result["results"]
     assert row["num_envs"] == 2 and row["samples_per_iteration"] == 24 * 2
     for precision in ("fp32", "tf32"):
-        collect, update = row["collect_samples_per_s"], row[f"update_samples_per_s_{precision}"]
+        collect, update = row[f"collect_samples_per_s_{precision}"], row[f"update_samples_per_s_{precision}"]
         assert collect > 0 and update > 0
         assert row[f"ppo_samples_per_s_{precision}"] == pytest.approx(1.0 / (1.0 / collect + 1.0 / update))
         assert row[f"ppo_over_env_{precision}"] == pytest.approx(row[f"ppo_samples_per_s_{precision}"]
