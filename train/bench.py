@@ -5,6 +5,7 @@
     python train/bench.py --device cuda --mode env --policy checkpoints/teacher.pt       # ... and a tracking policy
     python train/bench.py --device cuda --mode reference --num-envs 8192                # motion library
     python train/bench.py --device cuda --mode ppo --num-envs 4096 --policy checkpoints/teacher.pt  # stage-1 PPO
+    python train/bench.py --device cuda --mode ppo --num-envs 4096 --profile-ppo      # ... and torch's profile
     python train/bench.py --device cpu --mode env --num-envs 4 16
 
 ``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
@@ -75,6 +76,9 @@ class Args:
     teacher checkpoint whose networks and normalisers start the learner (else fresh networks)."""
     iterations: int = 3
     """Timed PPO iterations (rollouts, and updates per precision) per world count in ``ppo`` mode."""
+    profile_ppo: bool = False
+    """``ppo`` mode: also print torch's profile of one rollout and one update (TF32), the operators that took the
+    most device time (CPU time on the CPU), to see where the iteration's time beyond the env's goes."""
     sim: SimConfig = SimConfig()
     """Physics settings (``world_count`` is overridden by ``num_envs``)."""
 
@@ -362,6 +366,27 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
     }
 
 
+def _profile_ppo(ppo, env, obs, device, rows: int = 15) -> None:
+    """Print torch's operator tables of one rollout and one update (TF32 matmuls), by device time on CUDA."""
+    import torch
+    from torch.profiler import ProfilerActivity, profile
+
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.is_cuda else [])
+    sort_by = "self_cuda_time_total" if device.is_cuda else "self_cpu_time_total"
+    precision = torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = True
+    try:
+        for name, run in (("rollout", lambda: ppo.collect(env, obs)), ("update", ppo.update)):
+            wp.synchronize_device(device)
+            with profile(activities=activities) as profiler:
+                run()
+                wp.synchronize_device(device)
+            print(f"torch profile of one {name} ({env.env_count} envs):")
+            print(profiler.key_averages().table(sort_by=sort_by, row_limit=rows), flush=True)
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = precision
+
+
 def measure_ppo(args: Args, world_count: int, library) -> dict:
     """One stage-1 PPO iteration, its rollout and its update timed apart, and the env alone under the same policy."""
     import torch
@@ -403,6 +428,8 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
             update_s[name] = _timed(ppo.update, args.iterations, device) / args.iterations
     finally:
         torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = precision
+    if args.profile_ppo:
+        _profile_ppo(ppo, env, obs, device)
     env_steps = args.iterations * ppo.config.steps_per_env
     env_s = _time_policy_steps(env, ppo.act_inference, obs, env_steps, device)[0]
     env_rate = world_count * env_steps / env_s
