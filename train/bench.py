@@ -152,7 +152,7 @@ def measure_physics(args: Args, world_count: int, gain_scale: float) -> dict:
         "ms_per_control_step": 1e3 * elapsed / args.steps,
         "gpu_mem_mb": None if used is None else used - before,
         "overflowed_worlds": int((sim.overflow.numpy() != 0).sum()),
-        **load.summary(""),
+        "solver_load": load.summary(""),
     }
     del sim
     gc.collect()
@@ -249,7 +249,7 @@ def measure_env(args: Args, world_count: int, library) -> dict:
         "stage_ms": stage_ms,
         "kernel_ms": kernel_ms,
         **load.summary("env_"),
-        **{f"physics_{k}": v for k, v in physics.items() if k.startswith(("constraint", "contacts", "solver"))},
+        **{f"physics_{k}": v for k, v in physics["solver_load"].items()},
         "njmax": args.sim.njmax,
         "nconmax": args.sim.nconmax,
         "solver_iteration_limit": args.sim.iterations,
@@ -362,7 +362,7 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
         "policy_ms_env_kernels": 1e3 * own_s / args.steps,
         "policy_physics_share_of_env_step": physics_s / (physics_s + own_s),
         **load.summary("policy_"),
-        **{f"standing_{k}": v for k, v in standing.items() if k.startswith(("constraint", "contacts", "solver"))},
+        **{f"standing_{k}": v for k, v in standing["solver_load"].items()},
     }
 
 
