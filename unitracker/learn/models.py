@@ -14,10 +14,12 @@ from dataclasses import dataclass
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 __all__ = [
     "ActorCritic",
     "ActorCriticConfig",
+    "AlignedLinear",
     "build_mlp",
     "gaussian_entropy",
     "gaussian_kl",
@@ -45,9 +47,27 @@ class ActorCriticConfig:
     """Orthogonal-init gain of the value output layer."""
 
 
+class AlignedLinear(nn.Linear):
+    """``nn.Linear`` whose CUDA matmuls read rows of a whole number of 16 bytes.
+
+    cuBLAS multiplies a float32 matrix whose rows are not a multiple of 16 bytes long (the 1,263 features of the
+    teacher's observation) with slow fallback kernels, in the forward pass and in the weight gradient alike. On CUDA
+    the input and the weight are zero-padded to a multiple of four features first: the zero columns add nothing to
+    the output, and the gradient of the weight's padding is dropped. The parameters, state dict and CPU path are
+    those of ``nn.Linear``.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pad = -self.in_features % 4
+        if pad == 0 or not x.is_cuda:
+            return super().forward(x)
+        return F.linear(F.pad(x, (0, pad)), F.pad(self.weight, (0, pad)), self.bias)
+
+
 def build_mlp(input_dim: int, hidden_dims: Sequence[int], output_dim: int, *, hidden_gain: float,
               output_gain: float, generator: torch.Generator) -> nn.Sequential:
-    """An MLP ``input_dim -> hidden_dims... -> output_dim`` with ELU between layers, orthogonally initialised.
+    """An MLP ``input_dim -> hidden_dims... -> output_dim`` of :class:`AlignedLinear` layers with ELU between them,
+    orthogonally initialised.
 
     Args:
         input_dim: Input features.
@@ -64,7 +84,7 @@ def build_mlp(input_dim: int, hidden_dims: Sequence[int], output_dim: int, *, hi
     layers: list[nn.Module] = []
     for i, (dim_in, dim_out) in enumerate(zip(dims[:-1], dims[1:])):
         # skip_init: the default Kaiming init would draw from the global RNG only to be overwritten.
-        linear = torch.nn.utils.skip_init(nn.Linear, dim_in, dim_out)
+        linear = torch.nn.utils.skip_init(AlignedLinear, dim_in, dim_out)
         is_output = i == len(dims) - 2
         with torch.no_grad():
             nn.init.orthogonal_(linear.weight, gain=output_gain if is_output else hidden_gain, generator=generator)
