@@ -6,6 +6,7 @@
     python train/bench.py --device cuda --mode reference --num-envs 8192                # motion library
     python train/bench.py --device cuda --mode ppo --num-envs 4096 --policy checkpoints/teacher.pt  # stage-1 PPO
     python train/bench.py --device cuda --mode ppo --num-envs 4096 --profile-ppo      # ... and torch's profile
+    python train/bench.py --device cuda --mode ppo --num-envs 4096 --ppo.no-cuda-graph  # ... launched eagerly
     python train/bench.py --device cpu --mode env --num-envs 4 16
 
 ``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
@@ -48,6 +49,7 @@ import numpy as np
 import tyro
 import warp as wp
 
+from unitracker.learn.ppo import PPOConfig
 from unitracker.sim import SimConfig, Simulator
 
 
@@ -79,6 +81,9 @@ class Args:
     profile_ppo: bool = False
     """``ppo`` mode: also print torch's profile of one rollout and one update (TF32), the operators that took the
     most device time (CPU time on the CPU), to see where the iteration's time beyond the env's goes."""
+    ppo: PPOConfig = PPOConfig()
+    """The learner of ``ppo`` mode (``--ppo.no-cuda-graph``: its rollout and update work launched eagerly, not
+    replayed from CUDA graphs)."""
     sim: SimConfig = SimConfig()
     """Physics settings (``world_count`` is overridden by ``num_envs``)."""
 
@@ -394,7 +399,7 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.learn.checkpoint import load_checkpoint
     from unitracker.learn.models import ActorCritic
-    from unitracker.learn.ppo import PPO, PPOConfig
+    from unitracker.learn.ppo import PPO
     from unitracker.learn.runs import teacher_layout
 
     device = wp.get_device(args.device)
@@ -402,22 +407,31 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
     config = dataclasses.replace(config, sim=dataclasses.replace(args.sim, world_count=world_count))
     env = TrackingEnv(config, library, device=device)
     torch_device = env.action.device
-    actor_critic = ActorCritic(env.obs_layout.teacher_size, env.obs_layout.critic_size, env.joint_count,
-                               generator=torch.Generator().manual_seed(0), device=torch_device)
-    ppo = PPO(actor_critic, world_count, PPOConfig(), device=torch_device)
+    learner = None
     if args.policy is not None:
         learner = load_checkpoint(args.policy, layout=teacher_layout(env.obs_layout), restore_global_rng=False).learner
-        ppo.actor_critic.load_state_dict(learner["actor_critic"])
-        ppo.normalizers.load_state_dict(learner["normalizers"])
-    samples = ppo.config.steps_per_env * world_count
+
+    dims = (env.obs_layout.teacher_size, env.obs_layout.critic_size, env.joint_count)
+
+    def make_ppo() -> PPO:
+        actor_critic = ActorCritic(*dims, generator=torch.Generator().manual_seed(0), device=torch_device)
+        ppo = PPO(actor_critic, world_count, args.ppo, device=torch_device)
+        if learner is not None:
+            ppo.actor_critic.load_state_dict(learner["actor_critic"])
+            ppo.normalizers.load_state_dict(learner["normalizers"])
+        return ppo
+
+    samples = args.ppo.steps_per_env * world_count
     obs = env.reset()
     collect_s, update_s = {}, {}
     precision = (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32)
     try:
         for name, tf32 in (("fp32", False), ("tf32", True)):  # the rollout's networks too run at the precision
             torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = tf32
-            obs = ppo.collect(env, obs)  # warm-up: kernel compiles, graph capture, cuBLAS's choice of kernels
-            ppo.update()
+            ppo = make_ppo()  # a learner per precision: a captured update keeps the matmul kernels of its capture
+            for _ in range(2):  # warm-up: kernel compiles, env graph and update captures, cuBLAS's choice of kernels
+                obs = ppo.collect(env, obs)
+                ppo.update()
             collect_s[name] = 0.0
             for _ in range(args.iterations):
                 wp.synchronize_device(device)
@@ -430,7 +444,7 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
         torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = precision
     if args.profile_ppo:
         _profile_ppo(ppo, env, obs, device)
-    env_steps = args.iterations * ppo.config.steps_per_env
+    env_steps = args.iterations * args.ppo.steps_per_env
     env_s = _time_policy_steps(env, ppo.act_inference, obs, env_steps, device)[0]
     env_rate = world_count * env_steps / env_s
     result = {"num_envs": world_count, "samples_per_iteration": samples, "env_steps_per_s": env_rate}
@@ -510,7 +524,8 @@ def main(args: Args) -> None:
             rows = _env_rows
         elif args.mode == "ppo":
             measure = lambda n: measure_ppo(args, n, library)  # noqa: E731
-            header = [f"stage-1 PPO on {device} ({settings}), samples/s",
+            graphs = "CUDA graphs" if args.ppo.cuda_graph and device.is_cuda else "eager"
+            header = [f"stage-1 PPO on {device} ({settings}; learner {graphs}), samples/s",
                       f"{'envs':>7} {'env only':>10} {'rollout fp32':>12} {'rollout tf32':>12} {'update fp32':>12} "
                       f"{'update tf32':>12} {'PPO fp32':>10} {'PPO tf32':>10} {'ratio fp32':>11} {'ratio tf32':>11}"]
             rows = _ppo_rows

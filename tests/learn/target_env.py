@@ -26,7 +26,8 @@ SMALL_PPO = PPOConfig(steps_per_env=16, epoch_count=4, mini_batch_count=4)
 
 
 class TargetEnv:
-    """``env_count`` independent 1-D target-reaching envs on ``device``, randomness from an owned generator."""
+    """``env_count`` independent 1-D target-reaching envs on ``device``, randomness from an owned generator; like
+    the tracking env, each step's outputs are live views that the next step overwrites."""
 
     def __init__(self, env_count: int, *, episode_length: int = 20, seed: int = 0, device: str = "cpu") -> None:
         self.env_count = env_count
@@ -40,6 +41,9 @@ class TargetEnv:
                     "critic": torch.zeros(env_count, CRITIC_DIM, device=self.device)}
         self.terminal_obs = {key: torch.zeros_like(value) for key, value in self.obs.items()}
         self.poisoned = torch.zeros(env_count, dtype=torch.bool, device=self.device)
+        self.reward = torch.zeros(env_count, device=self.device)
+        self.terminated, self.truncated, self.valid = (torch.zeros(env_count, dtype=torch.bool, device=self.device)
+                                                       for _ in range(3))
         self._reset(torch.ones(env_count, dtype=torch.bool, device=self.device))
         # Spread the episode phases so time-outs do not all fall on one step.
         self.t.copy_(torch.randint(0, episode_length, (env_count,), generator=self.generator, device=self.device))
@@ -57,18 +61,18 @@ class TargetEnv:
                                                    torch.Tensor, dict[str, Any]]:
         self.x.add_(0.25 * actions[:, 0].clamp(-1.0, 1.0))
         self.t.add_(1)
-        reward = torch.exp(-4.0 * (self.g - self.x).square())
-        terminated = self.x.abs() > 2.0
-        truncated = self.t >= self.episode_length
-        valid = ~self.poisoned
-        reward = torch.where(valid, reward, torch.nan)
+        self.valid.copy_(~self.poisoned)
+        self.reward.copy_(torch.where(self.valid, torch.exp(-4.0 * (self.g - self.x).square()), torch.nan))
+        self.terminated.copy_(self.x.abs() > 2.0)
+        self.truncated.copy_(self.t >= self.episode_length)
         self._write_obs(self.terminal_obs)
         for value in self.terminal_obs.values():
             value.masked_fill_(self.poisoned.unsqueeze(-1), torch.nan)
-        self._reset(terminated | truncated | self.poisoned)
+        self._reset(self.terminated | self.truncated | self.poisoned)
         self.poisoned.zero_()
         self._write_obs(self.obs)
-        return self.obs, reward, terminated, truncated, {"valid": valid, "terminal_obs": self.terminal_obs}
+        return self.obs, self.reward, self.terminated, self.truncated, {"valid": self.valid,
+                                                                          "terminal_obs": self.terminal_obs}
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"x": self.x.clone(), "g": self.g.clone(), "t": self.t.clone(), "generator": self.generator.get_state()}

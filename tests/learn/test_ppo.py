@@ -158,8 +158,10 @@ def test_a_checkpoint_with_a_float_learning_rate_loads_into_the_fused_optimiser(
 def test_rollout_loop_does_not_sync_with_the_host_and_the_update_syncs_once():
     learner = make_learner(ENV_COUNT, device="cuda")
     env = TargetEnv(ENV_COUNT, seed=1, device="cuda")
-    obs = learner.collect(env, env.reset())  # warm-up: lazy CUDA initialisation may sync
-    learner.update()
+    obs = env.reset()
+    for _ in range(2):  # warm-up: lazy CUDA initialisation and the mini-batch step's capture sync
+        obs = learner.collect(env, obs)
+        learner.update()
     torch.cuda.synchronize()
     torch.cuda.set_sync_debug_mode("error")
     try:
@@ -177,3 +179,43 @@ def test_rollout_loop_does_not_sync_with_the_host_and_the_update_syncs_once():
     syncs = [str(warning.message) for warning in caught if "synchroniz" in str(warning.message)]
     assert len(syncs) == 1, syncs
     assert math.isfinite(stats["reward_mean"])
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need CUDA")
+def test_the_captured_rollout_and_mini_batch_steps_update_as_the_eager_ones():
+    def run(cuda_graph: bool) -> tuple[list[dict[str, float]], torch.Tensor]:
+        learner = make_learner(ENV_COUNT, device="cuda", cuda_graph=cuda_graph)
+        env = TargetEnv(ENV_COUNT, seed=1, device="cuda")
+        history = _train(learner, env, 4)
+        assert (learner._graph is not None) == cuda_graph
+        if cuda_graph:  # the rollout's stages were captured on the env's live views, so they were replayed
+            assert len(learner._rollout_graphs) == 2 * learner.config.steps_per_env
+            reads = (env.reward, env.terminated, env.truncated, env.valid, env.terminal_obs["critic"])
+            assert learner._rollout_graphs[("env", 3)][0] == tuple(x.data_ptr() for x in reads)
+        return history, torch.cat([p.detach().flatten() for p in learner.actor_critic.parameters()])
+
+    (eager, eager_params), (captured, captured_params) = run(False), run(True)
+    torch.testing.assert_close(captured_params, eager_params, rtol=1e-5, atol=1e-6)
+    for eager_stats, captured_stats in zip(eager, captured):
+        assert captured_stats == pytest.approx(eager_stats, rel=1e-4, abs=1e-6, nan_ok=True)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need CUDA")
+def test_a_captured_learner_that_loads_a_state_continues_as_the_eager_one():
+    eager = make_learner(ENV_COUNT, device="cuda", cuda_graph=False)
+    env = TargetEnv(ENV_COUNT, seed=1, device="cuda")
+    obs = env.reset()
+    for _ in range(2):
+        obs = eager.collect(env, obs)
+        eager.update()
+    captured = make_learner(ENV_COUNT, device="cuda", cuda_graph=True, seed=5)
+    _train(captured, TargetEnv(ENV_COUNT, seed=2, device="cuda"), 3)  # captured its step on its own tensors
+    captured.load_state_dict(copy.deepcopy(eager.state_dict()))
+    captured_env, captured_obs = copy.deepcopy(env), {key: value.clone() for key, value in obs.items()}
+    for _ in range(2):
+        obs = eager.collect(env, obs)
+        eager.update()
+        captured_obs = captured.collect(captured_env, captured_obs)
+        captured.update()
+    for mine, theirs in zip(captured.actor_critic.parameters(), eager.actor_critic.parameters()):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)

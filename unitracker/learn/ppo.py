@@ -22,10 +22,24 @@ with its valid observations at the end of :meth:`PPO.update`, so the stored log-
 the networks' actual inputs (the first rollout sees the empty normaliser: ``x / sqrt(1 + epsilon)``, clipped). Neither
 the rollout loop nor the PPO epochs sync with the host: the learning rate is a tensor on the device, its schedule runs
 there and the fused Adam step reads it there. :meth:`PPO.update` syncs once, at the end, for its statistics.
+
+The update normalises (and gates) the rollout's actor and critic observations once, into buffers the mini-batches
+gather from, instead of once per mini-batch and epoch: the normalisers are frozen until the epochs end, so the inputs
+are the same bits. A rollout draws its exploration noise for all its steps at once.
+
+On a CUDA device of a single process (``cuda_graph``) the work between the env's steps is replayed from CUDA graphs,
+each captured once: per rollout step, the policy's (networks, sampling, storage) and the learner's side of the env's
+outcome (time-out values, storage, episode sums); per mini-batch, the whole optimiser step (forward, backward,
+clipping, KL schedule, Adam), its rows and count written into fixed buffers first. Each is tens to hundreds of small
+kernels, whose launches would otherwise cost more than their GPU work. The first rollout and update run eagerly
+(lazy initialisation; Adam creates its state); a rollout stage runs eagerly whenever the env's tensors it reads are
+not where they were at its capture (the env contract is live views, which stay put); loading a state dict drops
+the captured update. The graphs keep the matmul precision (TF32 or not) of their capture.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -88,6 +102,9 @@ class PPOConfig:
     """Observation key the critic reads."""
     seed: int = 0
     """Seed of the learner's generator (exploration noise, mini-batch order); rank ``r`` uses ``seed + r``."""
+    cuda_graph: bool = True
+    """Replay the rollout's per-step work and each mini-batch step from captured CUDA graphs (single-process runs on
+    CUDA; eager otherwise)."""
 
 
 class Policy(Protocol):
@@ -162,10 +179,25 @@ class PPO:
                                       gamma=config.gamma, gae_lambda=config.gae_lambda, device=self.device)
         # A tensor learning rate (which Adam reads on the device only when fused) lets the KL schedule run without
         # a host round trip per mini-batch.
+        self._graphed = config.cuda_graph and self.device.type == "cuda" and not distributed.is_distributed
         learning_rate = torch.tensor(config.learning_rate, dtype=torch.float32, device=self.device)
-        self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=learning_rate, fused=True)
+        self.optimizer = torch.optim.Adam(actor_critic.parameters(), lr=learning_rate, fused=True,
+                                          capturable=self._graphed)
         self.generator = torch.Generator(device=self.device).manual_seed(distributed.seed(config.seed))
         self.update_count = 0
+        # The update's fixed buffers: what a captured mini-batch step reads and accumulates into.
+        self._inputs = {key: torch.zeros(sample_count, dim, device=self.device) for key, dim in obs_dims.items()}
+        self._advantages = torch.zeros(sample_count, device=self.device)
+        self._rows = torch.zeros(sample_count // config.mini_batch_count, dtype=torch.int64, device=self.device)
+        self._count = torch.ones((), device=self.device)
+        self._stat_sums = torch.zeros(len(_STAT_NAMES), device=self.device)
+        self._grad_norm_sum = torch.zeros((), device=self.device)
+        self._noise = torch.zeros(config.steps_per_env, env_count, actor_critic.action_dim, device=self.device)
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._rollout_graphs: dict[tuple[str, int], tuple] = {}
+        self._capture_stream = torch.cuda.Stream(self.device) if self._graphed else None
+        # The rollout's graphs share one memory pool: they replay in the order of their captures, never at once.
+        self._rollout_pool = torch.cuda.graph_pool_handle() if self._graphed else None
         self._rollout_sums = torch.zeros(_STEP_NAME_COUNT, dtype=torch.float64, device=self.device)
         self._episode_return = torch.zeros(env_count, dtype=torch.float64, device=self.device)
         self._episode_length = torch.zeros(env_count, dtype=torch.float64, device=self.device)
@@ -178,11 +210,19 @@ class PPO:
 
     @torch.no_grad()
     def act(self, obs: Obs) -> torch.Tensor:
-        """Sample actions [E, A] for ``obs`` and record the policy side of the step in the storage."""
+        """Sample actions [E, A] for ``obs`` and record the policy side of the step in the storage (the first step
+        of a rollout draws the exploration noise of all its steps)."""
+        if self.storage.step == 0:
+            self._draw_noise()
+        return self._act(obs)
+
+    def _draw_noise(self) -> None:
+        torch.randn(self._noise.shape, generator=self.generator, device=self.device, out=self._noise)
+
+    def _act(self, obs: Obs) -> torch.Tensor:
         key_actor, key_critic = self.config.actor_obs_key, self.config.critic_obs_key
         mean, std = self.actor_critic.action_mean_std(self.normalize(key_actor, obs[key_actor]))
-        noise = torch.randn(mean.shape, generator=self.generator, device=self.device, dtype=mean.dtype)
-        actions = mean + std * noise
+        actions = mean + std * self._noise[self.storage.step]
         values = self.actor_critic.value(self.normalize(key_critic, obs[key_critic]))
         self.storage.record_policy(obs, actions, mean, std, gaussian_log_prob(actions, mean, std), values)
         return actions
@@ -197,6 +237,11 @@ class PPO:
     def process_env_step(self, reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
                          info: Mapping[str, Any]) -> None:
         """Record the env side of the step: rewards with time-out bootstrap, flags, episode statistics."""
+        self._record_env(reward, terminated, truncated, info)
+        self.storage.advance()
+
+    def _record_env(self, reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
+                    info: Mapping[str, Any]) -> None:
         for name in ("valid", "terminal_obs"):
             if name not in info:
                 raise KeyError(f"env info lacks {name!r}: the env contract requires info['valid'] [E] bool and "
@@ -222,6 +267,7 @@ class PPO:
         key = self.config.critic_obs_key
         self.storage.compute_returns(self.actor_critic.value(self.normalize(key, obs[key])))
 
+    @torch.no_grad()
     def collect(self, env: VecEnv, obs: Obs, *, on_step: Callable[[dict], None] | None = None) -> Obs:
         """Run one rollout of ``steps_per_env`` steps from ``obs`` and compute its returns.
 
@@ -232,14 +278,39 @@ class PPO:
             The observation after the last step (the env's live views), to start the next rollout from.
         """
         self.storage.clear()
-        for _ in range(self.config.steps_per_env):
-            actions = self.act(obs)
+        self._draw_noise()
+        for t in range(self.config.steps_per_env):
+            actions = self._rollout_stage(("act", t), functools.partial(self._act, obs),
+                                          [obs[key] for key in self.storage.obs])
             obs, reward, terminated, truncated, info = env.step(actions)
-            self.process_env_step(reward, terminated, truncated, info)
+            read = [reward, terminated, truncated, info.get("valid"), info.get("terminal_obs", {}).get(
+                self.config.critic_obs_key)]
+            self._rollout_stage(("env", t), functools.partial(self._record_env, reward, terminated, truncated, info),
+                                read)
+            self.storage.advance()
             if on_step is not None:
                 on_step(info)
         self.compute_returns(obs)
         return obs
+
+    def _rollout_stage(self, key: tuple[str, int], stage: Callable[[], Any], reads: list) -> Any:
+        """Run ``stage`` (one step's policy or env-side work, which must not sync), or replay its graph: captured at
+        its first call after the first update, replayed while the env tensors in ``reads`` sit where they sat then."""
+        if not self._graphed or self.update_count == 0 or any(not isinstance(x, torch.Tensor) for x in reads):
+            return stage()
+        addresses = tuple(x.data_ptr() for x in reads)
+        if key not in self._rollout_graphs:
+            if key == ("act", 0):
+                # Before the first capture, this stage (which only overwrites its outputs) runs on the capture
+                # stream, which sets cuBLAS up for that stream.
+                with torch.cuda.stream(self._capture_stream):
+                    stage()
+            self._rollout_graphs[key] = (addresses, *self._captured(stage, self._rollout_pool))
+        captured_at, graph, output = self._rollout_graphs[key]
+        if captured_at != addresses:
+            return stage()
+        graph.replay()
+        return output
 
     # Update ----------------------------------------------------------------------------------------------------
 
@@ -257,8 +328,8 @@ class PPO:
         cfg = self.config
         batch = self.storage.flat()
         valid = batch["valid"]
-        advantages = self._normalized_advantages(batch["advantages"], valid) if cfg.normalize_advantage \
-            else batch["advantages"]
+        with torch.no_grad():
+            self._prepare_inputs(batch)
         sample_count = valid.numel()
         order = torch.stack([torch.randperm(sample_count, generator=self.generator, device=self.device)
                              for _ in range(cfg.epoch_count)])
@@ -266,31 +337,74 @@ class PPO:
         counts = valid[order].sum(-1, dtype=torch.float32)
         self.distributed.all_reduce_sum_(counts)
         counts.clamp_(min=1.0)
-        params = list(self.actor_critic.parameters())
-        groups = self._gradient_groups()
-        sums = torch.zeros(len(_STAT_NAMES), device=self.device)
-        grad_norm_sum = torch.zeros((), device=self.device)
+        self._stat_sums.zero_()
+        self._grad_norm_sum.zero_()
+        if self._graphed and self._graph is None:
+            self._capture(batch)
+        step = functools.partial(self._mini_batch_step, batch) if self._graph is None else self._graph.replay
         for epoch in range(cfg.epoch_count):
             for batch_index in range(cfg.mini_batch_count):
-                count = counts[epoch, batch_index]
-                loss, mini_sums = self._mini_batch_loss(batch, advantages, order[epoch, batch_index], count)
-                if cfg.desired_kl is not None:
-                    kl_sum = mini_sums[_STAT_NAMES.index("kl")].clone()
-                    self.distributed.all_reduce_sum_(kl_sum)
-                    self._adapt_learning_rate(kl_sum / count)
-                self.optimizer.zero_grad(set_to_none=False)
-                loss.backward()
-                self.distributed.all_reduce_gradients_(params)
-                norms = [nn.utils.clip_grad_norm_(group, cfg.max_grad_norm) for group in groups]
-                grad_norm_sum += torch.linalg.vector_norm(torch.stack(norms))
-                self.optimizer.step()
-                sums += mini_sums
+                self._rows.copy_(order[epoch, batch_index])
+                self._count.copy_(counts[epoch, batch_index])
+                step()
         for key, normalizer in self.normalizers.items():
             normalizer.update(self.storage.obs[key], mask=self.storage.valid,
                               reduce_sum=self.distributed.all_reduce_sum_)
         self.update_count += 1
-        return self._statistics(sums, counts, grad_norm_sum, batch)
+        return self._statistics(self._stat_sums, counts, self._grad_norm_sum, batch)
 
+    def _prepare_inputs(self, batch: Mapping[str, torch.Tensor]) -> None:
+        """Fill the update's buffers: the normalised observations (invalid rows as a zero observation normalised,
+        so whatever they held cannot reach a gradient) and the advantages to use."""
+        valid = batch["valid"].unsqueeze(-1)
+        for key, inputs in self._inputs.items():
+            inputs.copy_(self.normalize(key, torch.where(valid, batch[f"obs/{key}"], 0.0)))
+        advantages = batch["advantages"]
+        if self.config.normalize_advantage:
+            advantages = self._normalized_advantages(advantages, batch["valid"])
+        self._advantages.copy_(torch.where(batch["valid"], advantages, 0.0))
+
+    def _mini_batch_step(self, batch: Mapping[str, torch.Tensor]) -> None:
+        """One optimiser step on the mini-batch of rows :attr:`_rows` (valid over all processes: :attr:`_count`),
+        its statistics added to :attr:`_stat_sums` and :attr:`_grad_norm_sum`. Syncs with nothing, so that it can
+        be captured."""
+        cfg = self.config
+        loss, mini_sums = self._mini_batch_loss(batch, self._rows, self._count)
+        if cfg.desired_kl is not None:
+            kl_sum = mini_sums[_STAT_NAMES.index("kl")].clone()
+            self.distributed.all_reduce_sum_(kl_sum)
+            self._adapt_learning_rate(kl_sum / self._count)
+        self.optimizer.zero_grad(set_to_none=False)
+        loss.backward()
+        self.distributed.all_reduce_gradients_(self.actor_critic.parameters())
+        norms = [nn.utils.clip_grad_norm_(group, cfg.max_grad_norm) for group in self._gradient_groups]
+        self._grad_norm_sum += torch.linalg.vector_norm(torch.stack(norms))
+        self.optimizer.step()
+        self._stat_sums += mini_sums
+
+    def _capture(self, batch: Mapping[str, torch.Tensor]) -> None:
+        """Capture :meth:`_mini_batch_step` as :attr:`_graph` (which does not run it); not while some parameter has
+        no Adam state yet (its first step creates it, which a capture must not)."""
+        if not all(p in self.optimizer.state for p in self.actor_critic.parameters() if p.requires_grad):
+            return
+        with torch.cuda.stream(self._capture_stream):
+            # A forward and backward on the capture stream first, which sets up cuBLAS for it; the captured step
+            # zeroes the gradients it leaves.
+            self._mini_batch_loss(batch, self._rows, self._count)[0].backward()
+        self._graph = self._captured(functools.partial(self._mini_batch_step, batch), None)[0]
+
+    def _captured(self, work: Callable[[], Any], pool: Any) -> tuple[torch.cuda.CUDAGraph, Any]:
+        """``work`` captured as a CUDA graph (not run) on :attr:`_capture_stream` into memory pool ``pool`` (``None``:
+        its own), and what it returned."""
+        graph = torch.cuda.CUDAGraph()
+        stream = self._capture_stream
+        stream.wait_stream(torch.cuda.current_stream(self.device))
+        with torch.cuda.graph(graph, pool=pool, stream=stream):
+            output = work()
+        torch.cuda.current_stream(self.device).wait_stream(stream)
+        return graph, output
+
+    @functools.cached_property
     def _gradient_groups(self) -> list[list[nn.Parameter]]:
         """The critic's parameters (names starting with ``critic``) and all others, clipped separately: on returns
         of hundreds the value gradient is thousands of times the policy's, and one global norm would shrink every
@@ -300,13 +414,13 @@ class PPO:
             (critic if name.startswith("critic") else actor).append(parameter)
         return [group for group in (actor, critic) if group]
 
-    def _mini_batch_loss(self, batch: Mapping[str, torch.Tensor], advantages: torch.Tensor, index: torch.Tensor,
+    def _mini_batch_loss(self, batch: Mapping[str, torch.Tensor], index: torch.Tensor,
                          count: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """This process's share of the mini-batch loss (gradients average to the global one) and its local sums.
 
         Args:
-            batch: Flat rollout views, see :meth:`RolloutStorage.flat`.
-            advantages: Advantages to use, shape [T·E].
+            batch: Flat rollout views, see :meth:`RolloutStorage.flat` (inputs and advantages are read from the
+                buffers :meth:`_prepare_inputs` filled).
             index: Rows of the mini-batch, shape [B].
             count: Valid samples of the mini-batch over all processes, scalar.
 
@@ -321,15 +435,13 @@ class PPO:
             rows = batch[name][index]
             return torch.where(mask.view(-1, *([1] * (rows.dim() - 1))), rows, neutral)
 
-        actor_obs = self.normalize(cfg.actor_obs_key, take(f"obs/{cfg.actor_obs_key}"))
-        critic_obs = self.normalize(cfg.critic_obs_key, take(f"obs/{cfg.critic_obs_key}"))
-        mean, std = self.actor_critic.action_mean_std(actor_obs)
+        mean, std = self.actor_critic.action_mean_std(self._inputs[cfg.actor_obs_key][index])
         log_probs = gaussian_log_prob(take("actions"), mean, std)
         # Gate before exp too: an overflowing ratio of a masked row would turn its zero gradient into NaN.
         ratio = torch.exp(torch.where(mask, log_probs - take("log_probs"), 0.0))
-        advantage = torch.where(mask, advantages[index], 0.0)
+        advantage = self._advantages[index]
         surrogate = -torch.min(ratio * advantage, ratio.clamp(1.0 - cfg.clip_ratio, 1.0 + cfg.clip_ratio) * advantage)
-        values = self.actor_critic.value(critic_obs)
+        values = self.actor_critic.value(self._inputs[cfg.critic_obs_key][index])
         returns = take("returns")
         value_loss = (values - returns).square()
         if cfg.value_clip is not None:
@@ -431,9 +543,11 @@ class PPO:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore a :meth:`state_dict` (tensors are moved to this learner's device)."""
+        """Restore a :meth:`state_dict` (tensors are moved to this learner's device); a captured mini-batch step,
+        which read the optimiser's former tensors, is dropped and captured again at the next update."""
+        self._graph = None
         self.actor_critic.load_state_dict(state["actor_critic"])
-        self.optimizer.load_state_dict(_fused_adam_state(state["optimizer"], self.device))
+        self.optimizer.load_state_dict(_fused_adam_state(state["optimizer"], self.device, self._graphed))
         self.normalizers.load_state_dict(state["normalizers"])
         self.generator.set_state(state["generator"].cpu())
         self.learning_rate = float(state["learning_rate"])
@@ -443,10 +557,11 @@ class PPO:
         self._episode_length.copy_(state["episode_length"])
 
 
-def _fused_adam_state(state: Mapping[str, Any], device: torch.device) -> dict[str, Any]:
+def _fused_adam_state(state: Mapping[str, Any], device: torch.device, capturable: bool) -> dict[str, Any]:
     """An Adam ``state_dict`` as this learner's fused optimiser loads it: checkpoints written before the learning
-    rate moved to the device hold a float learning rate and a non-fused group, which would load as such."""
-    groups = [dict(group, fused=True, foreach=None,
+    rate moved to the device hold a float learning rate and a non-fused group, which would load as such; one
+    written by a captured (or an eager) learner is loaded with this learner's ``capturable``."""
+    groups = [dict(group, fused=True, foreach=None, capturable=capturable,
                    lr=torch.tensor(float(group["lr"]), dtype=torch.float32, device=device))
               for group in state["param_groups"]]
     return {"state": state["state"], "param_groups": groups}

@@ -130,7 +130,7 @@ class RolloutStorage:
 
     def record_env(self, rewards: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
                    valid: torch.Tensor, terminal_values: torch.Tensor | None) -> None:
-        """Complete step :attr:`step` with the env's outcome and advance.
+        """Complete step :attr:`step` with the env's outcome (:meth:`advance` moves on to the next).
 
         Args:
             rewards: Rewards, shape [E].
@@ -157,6 +157,12 @@ class RolloutStorage:
             buffer[t].masked_fill_(column, 0.0)
         self.action_std[t].masked_fill_(column, 1.0)
         self.log_probs[t].masked_fill_(invalid, 0.0)
+
+    def advance(self) -> None:
+        """Move on to the next step, the current one recorded (a separate call: recording syncs with nothing and
+        may be replayed from a captured graph, which this host-side counter is not)."""
+        if self.is_full:
+            raise RuntimeError(f"rollout storage is full ({self.step_count} steps)")
         self.step += 1
 
     @torch.no_grad()
