@@ -300,12 +300,9 @@ class PPO:
             return stage()
         addresses = tuple(x.data_ptr() for x in reads)
         if key not in self._rollout_graphs:
-            if key == ("act", 0):
-                # Before the first capture, this stage (which only overwrites its outputs) runs on the capture
-                # stream, which sets cuBLAS up for that stream.
-                with torch.cuda.stream(self._capture_stream):
-                    stage()
-            self._rollout_graphs[key] = (addresses, *self._captured(stage, self._rollout_pool))
+            # The first capture runs its stage once first (which only overwrites that stage's outputs).
+            warm_up = stage if key == ("act", 0) else None
+            self._rollout_graphs[key] = (addresses, *self._captured(stage, self._rollout_pool, warm_up))
         captured_at, graph, output = self._rollout_graphs[key]
         if captured_at != addresses:
             return stage()
@@ -387,18 +384,21 @@ class PPO:
         no Adam state yet (its first step creates it, which a capture must not)."""
         if not all(p in self.optimizer.state for p in self.actor_critic.parameters() if p.requires_grad):
             return
-        with torch.cuda.stream(self._capture_stream):
-            # A forward and backward on the capture stream first, which sets up cuBLAS for it; the captured step
-            # zeroes the gradients it leaves.
-            self._mini_batch_loss(batch, self._rows, self._count)[0].backward()
-        self._graph = self._captured(functools.partial(self._mini_batch_step, batch), None)[0]
+        # The warm-up is a forward and backward, whose gradients the captured step zeroes.
+        warm_up = lambda: self._mini_batch_loss(batch, self._rows, self._count)[0].backward()  # noqa: E731
+        self._graph = self._captured(functools.partial(self._mini_batch_step, batch), None, warm_up)[0]
 
-    def _captured(self, work: Callable[[], Any], pool: Any) -> tuple[torch.cuda.CUDAGraph, Any]:
+    def _captured(self, work: Callable[[], Any], pool: Any,
+                  warm_up: Callable[[], Any] | None = None) -> tuple[torch.cuda.CUDAGraph, Any]:
         """``work`` captured as a CUDA graph (not run) on :attr:`_capture_stream` into memory pool ``pool`` (``None``:
-        its own), and what it returned."""
+        its own), and what it returned. ``warm_up`` runs on that stream first, after the work queued before on the
+        current one (it sets cuBLAS up for the stream); the current stream then waits for both."""
         graph = torch.cuda.CUDAGraph()
         stream = self._capture_stream
         stream.wait_stream(torch.cuda.current_stream(self.device))
+        if warm_up is not None:
+            with torch.cuda.stream(stream):
+                warm_up()
         with torch.cuda.graph(graph, pool=pool, stream=stream):
             output = work()
         torch.cuda.current_stream(self.device).wait_stream(stream)
