@@ -18,7 +18,9 @@ observation-noise level asked for. ``--parallel`` runs all trainings at once, on
 per value, split and noise level, beside each run's iterations and the wall time of its last training command.
 ``--eval-only`` scores the checkpoints already in the run directories without training (a sweep whose command was
 cut before its evaluations, or one trained on another machine); each run's iterations are then read from its
-checkpoint, and its wall time is not known.
+checkpoint, and its wall time is not known. ``--train-only`` trains (or continues) and scores nothing: a sweep whose
+training spans several commands. ``--ema`` scores each run's moving average of its weights (train with
+``--dagger.ema-decay``), shipped to ``<run dir>/ema.pt``, in place of its last weights.
 """
 
 from __future__ import annotations
@@ -74,6 +76,11 @@ class Args:
     """Evaluations and tables go to ``<out-dir>/<sweep>/``."""
     eval_only: bool = False
     """Evaluate the checkpoints in the run directories as they are; train nothing."""
+    train_only: bool = False
+    """Train (or continue) every value; evaluate nothing."""
+    ema: bool = False
+    """Evaluate the moving average of each run's weights (``train/student.py --dagger.ema-decay``) in place of its last
+    weights."""
 
 
 def dataset_flags(args: Args) -> list[str]:
@@ -149,6 +156,8 @@ def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
 
 
 def main(args: Args, student_flags: list[str]) -> list[dict]:
+    if args.eval_only and args.train_only:
+        raise ValueError("--eval-only and --train-only exclude each other")
     flag, paper_values = SWEEPS[args.sweep]
     values = list(args.values or paper_values)
     run_dirs = [args.runs_dir / args.sweep / value for value in values]
@@ -159,14 +168,23 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
                               for value, run_dir in zip(values, run_dirs)],
                              [run_dir / "train.log" for run_dir in run_dirs], parallel=args.parallel)
         ends = [last_json(output) for output in trained]
+    if args.train_only:
+        for value, end in zip(values, ends):
+            print(f"{args.sweep} {value}: iteration {end['iteration']}")
+        return []
+    checkpoints = [run_dir / "checkpoint.pt" for run_dir in run_dirs]
+    if args.ema:
+        from unitracker.learn.checkpoint import strip_checkpoint
+
+        checkpoints = [strip_checkpoint(path, path.with_name("ema.pt"), ema=True) for path in checkpoints]
     out = args.out_dir / args.sweep
-    jobs = [(value, run_dir, end, split, level) for value, run_dir, end in zip(values, run_dirs, ends)
+    jobs = [(value, checkpoint, end, split, level) for value, checkpoint, end in zip(values, checkpoints, ends)
             for split in args.splits for level in args.noise_levels]
     eval_dirs = [out / value / f"{split}_noise{level}" for value, _, _, split, level in jobs]
-    scored = run_logged([[sys.executable, str(SCRIPTS / "evaluate.py"), "--checkpoint", str(run_dir / "checkpoint.pt"),
+    scored = run_logged([[sys.executable, str(SCRIPTS / "evaluate.py"), "--checkpoint", str(checkpoint),
                           "--device", args.device, "--split", split, "--noise-level", str(level), "--env-count",
                           str(args.eval_env_count), *dataset_flags(args), "--out-dir", str(eval_dir)]
-                         for (_, run_dir, _, split, level), eval_dir in zip(jobs, eval_dirs)],
+                         for (_, checkpoint, _, split, level), eval_dir in zip(jobs, eval_dirs)],
                         [eval_dir / "log.txt" for eval_dir in eval_dirs], parallel=args.parallel)
     rows = []
     for (value, _, end, split, level), output in zip(jobs, scored):
@@ -174,7 +192,9 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
         rows.append({"sweep": args.sweep, "value": value, "iterations": end["iteration"],
                      "train_wall_s": end["wall_s"], "split": split, "noise_level": level,
                      **{metric: summary[metric] for metric in METRICS}, "clips": summary["clips"]})
-    for path in write_tables(out, rows, f"Ablation {args.sweep} ({flag}), student flags: {' '.join(student_flags)}"):
+    weights = "moving averages of the weights" if args.ema else "last weights"
+    title = f"Ablation {args.sweep} ({flag}), {weights}, student flags: {' '.join(student_flags)}"
+    for path in write_tables(out, rows, title):
         print(f"wrote {path}")
     print(json.dumps({"sweep": args.sweep, "results": rows}))
     return rows

@@ -8,12 +8,13 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 REPO = Path(__file__).resolve().parents[2]
 TINY_STUDENT = ["--teacher", str(REPO / "checkpoints" / "teacher.pt"), "--env-count", "2", "--iterations", "1",
                 "--eval-every", "0", "--dagger.steps-per-env", "4", "--dagger.epoch-count", "1",
                 "--dagger.mini-batch-count", "1", "--encoder-hidden-dims", "16", "--prior-hidden-dims", "16",
-                "--decoder-hidden-dims", "16", "--mlp.hidden-dims", "16"]
+                "--decoder-hidden-dims", "16", "--mlp.hidden-dims", "16", "--dagger.ema-decay", "0.5"]
 
 
 @pytest.fixture(scope="module")
@@ -64,6 +65,21 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
         ("cvae", 2, 1, None), ("mlp", 2, 1, None)]
     assert (tmp_path / "runs" / "arch" / "cvae" / "train.log").read_text() == log
     assert "| cvae | 2 | – | train | 1 |" in (tmp_path / "out" / "arch" / "table.md").read_text()
+
+    # --train-only continues each run and scores nothing; --ema then scores the moving average of its weights (the
+    # mean of its three iterates, not its last weights), shipped beside the checkpoint.
+    three = [*more[:more.index("--iterations") + 1], "3", *more[more.index("--iterations") + 2:]]
+    table = (tmp_path / "out" / "arch" / "table.md").read_text()
+    assert ablate.main(ablate.Args(**{**vars(args), "train_only": True}), three) == []
+    assert (tmp_path / "out" / "arch" / "table.md").read_text() == table
+    rows = ablate.main(ablate.Args(**{**vars(args), "eval_only": True, "ema": True}), [])
+    assert [(r["value"], r["iterations"]) for r in rows] == [("cvae", 3), ("mlp", 3)]
+    assert "moving averages" in (tmp_path / "out" / "arch" / "table.md").read_text()
+    for value in ("cvae", "mlp"):
+        run = tmp_path / "runs" / "arch" / value
+        last = torch.load(run / "checkpoint.pt", weights_only=False)["learner"]["network"]
+        average = torch.load(run / "ema.pt", weights_only=False)["learner"]["network"]
+        assert any(not torch.equal(last[name], average[name]) for name in average)
 
 
 def test_a_failing_run_is_reported_with_its_log(ablate, tmp_path):
