@@ -15,7 +15,9 @@ each value, so a cut sweep continues evenly). Then ``train/evaluate.py`` scores 
 observation-noise level asked for. ``--parallel`` runs all trainings at once, one process each, then all evaluations
 (on a GPU that one run does not fill; the runs then share it, and each run's samples/s says so).
 ``<out-dir>/<sweep>/`` receives ``results.csv``, ``results.json`` and ``table.md``: SR, MPKPE, Vel-Dist and Acc-Dist
-per value, split and noise level, beside each run's iterations and the wall time of its last training command.
+per value, split and noise level, beside each run's iterations, the wall time of its last training command and the
+means over its last ``--log-window`` iterations of the training log's action loss, deployed action error, KL and
+encoder residual (``LOG_TAGS``).
 ``--eval-only`` scores the checkpoints already in the run directories without training (a sweep whose command was
 cut before its evaluations, or one trained on another machine); each run's iterations are then read from its
 checkpoint, and its wall time is not known. ``--train-only`` trains (or continues) and scores nothing: a sweep whose
@@ -48,6 +50,10 @@ SWEEPS: dict[str, tuple[str, tuple[str, ...]]] = {
 """Sweep name -> (train/student.py flag, the paper's values). Not the paper's: ``free``, a posterior-collapse
 remedy, and ``prior``, an action loss on the deployed path."""
 METRICS = ("success_rate", "mpkpe_mm", "vel_dist", "acc_dist")
+LOG_TAGS = ("dagger/loss_action", "dagger/rollout_action_error", "dagger/kl", "dagger/residual_rms")
+"""Training-log scalars averaged over each run's last iterations into its rows: the action loss on the training path,
+the deployed action's error on the visited states, the KL and the CVAE encoder's residual RMS (the posterior-collapse
+diagnostics of ``docs/results``)."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +80,8 @@ class Args:
     """Run directories go to ``<runs-dir>/<sweep>/<value>``."""
     out_dir: Path = Path("out/ablate")
     """Evaluations and tables go to ``<out-dir>/<sweep>/``."""
+    log_window: int = 20
+    """Last iterations of each run's training log over which ``LOG_TAGS`` are averaged."""
     eval_only: bool = False
     """Evaluate the checkpoints in the run directories as they are; train nothing."""
     train_only: bool = False
@@ -135,6 +143,22 @@ def run_logged(commands: list[list[str]], logs: list[Path], *, parallel: bool) -
     return [log.read_text() for log in logs]
 
 
+def log_means(run_dir: Path, window: int) -> dict[str, float | None]:
+    """The mean of each of ``LOG_TAGS`` over the last ``window`` iterations the run logged (``None``: never logged, as
+    the MLP's residual, or no logs at all)."""
+    from unitracker.eval.curves import finite_series, read_scalars
+
+    try:
+        series = read_scalars(run_dir, LOG_TAGS)
+    except FileNotFoundError:
+        series = {}
+    means = {}
+    for tag in LOG_TAGS:
+        values = finite_series(series.get(tag, {}))[1][-window:]
+        means[tag.split("/")[-1]] = sum(values) / len(values) if values else None
+    return means
+
+
 def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
     """``results.csv``, ``results.json`` and ``table.md`` of the sweep's rows."""
     directory.mkdir(parents=True, exist_ok=True)
@@ -144,13 +168,15 @@ def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
         writer.writeheader()
         writer.writerows(rows)
     paths[1].write_text(json.dumps(rows, indent=1))
+    logged = [tag.split("/")[-1] for tag in LOG_TAGS]
     lines = [f"# {title}", "", "| value | iterations | train wall s | split | noise | SR | MPKPE mm | Vel-Dist | "
-             "Acc-Dist |", "|---|---|---|---|---|---|---|---|---|"]
+             f"Acc-Dist | {' | '.join(logged)} |", "|" + "---|" * (9 + len(logged))]
     for r in rows:
         wall = "–" if r["train_wall_s"] is None else f"{r['train_wall_s']:.0f}"
+        means = " | ".join("–" if r[name] is None else f"{r[name]:.4g}" for name in logged)
         lines.append(f"| {r['value']} | {r['iterations']} | {wall} | {r['split']} | {r['noise_level']} "
                      f"| {100 * r['success_rate']:.1f} % | {r['mpkpe_mm']:.1f} | {r['vel_dist']:.3f} | "
-                     f"{r['acc_dist']:.2f} |")
+                     f"{r['acc_dist']:.2f} | {means} |")
     paths[2].write_text("\n".join(lines) + "\n")
     return paths
 
@@ -186,12 +212,13 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
                           str(args.eval_env_count), *dataset_flags(args), "--out-dir", str(eval_dir)]
                          for (_, checkpoint, _, split, level), eval_dir in zip(jobs, eval_dirs)],
                         [eval_dir / "log.txt" for eval_dir in eval_dirs], parallel=args.parallel)
+    logs = {value: log_means(run_dir, args.log_window) for value, run_dir in zip(values, run_dirs)}
     rows = []
     for (value, _, end, split, level), output in zip(jobs, scored):
         summary = last_json(output)
         rows.append({"sweep": args.sweep, "value": value, "iterations": end["iteration"],
                      "train_wall_s": end["wall_s"], "split": split, "noise_level": level,
-                     **{metric: summary[metric] for metric in METRICS}, "clips": summary["clips"]})
+                     **{metric: summary[metric] for metric in METRICS}, "clips": summary["clips"], **logs[value]})
     weights = "moving averages of the weights" if args.ema else "last weights"
     title = f"Ablation {args.sweep} ({flag}), {weights}, student flags: {' '.join(student_flags)}"
     for path in write_tables(out, rows, title):

@@ -43,12 +43,20 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
     for row in rows:
         assert row["iterations"] == 1 and row["clips"] == 1 and 0.0 <= row["success_rate"] <= 1.0
         assert row["mpkpe_mm"] > 0.0
+        assert row["loss_action"] > 0.0 and row["rollout_action_error"] > 0.0
+    # The training logs' diagnostics: the CVAE logs its encoder's residual, the MLP has none (and a KL of zero).
+    assert rows[0]["kl"] >= 0.0 and rows[0]["residual_rms"] > 0.0
+    assert rows[1]["kl"] == 0.0 and rows[1]["residual_rms"] is None
+    assert ablate.log_means(tmp_path, 20) == dict.fromkeys(("loss_action", "rollout_action_error", "kl",
+                                                             "residual_rms"))
     for value in ("cvae", "mlp"):
         config = json.loads((tmp_path / "runs" / "arch" / value / "config.json").read_text())
         assert config["args"]["arch"] == value and config["args"]["env_count"] == 2
     with open(tmp_path / "out" / "arch" / "results.csv", newline="") as file:
         assert len(list(csv.DictReader(file))) == 2
-    assert "| mlp | 1 |" in (tmp_path / "out" / "arch" / "table.md").read_text()
+    table = (tmp_path / "out" / "arch" / "table.md").read_text().splitlines()
+    assert "| mlp | 1 |" in table[-1] and table[3] == "|" + "---|" * 13
+    assert {len(line.split("|")) for line in table[2:]} == {15}
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sweep"] == "arch"
 
     # Called again with more iterations, each value continues from its checkpoint; scored at another noise level.
