@@ -11,10 +11,15 @@ import pytest
 import torch
 
 REPO = Path(__file__).resolve().parents[2]
-TINY_STUDENT = ["--teacher", str(REPO / "checkpoints" / "teacher.pt"), "--env-count", "2", "--iterations", "1",
-                "--eval-every", "0", "--dagger.steps-per-env", "4", "--dagger.epoch-count", "1",
-                "--dagger.mini-batch-count", "1", "--encoder-hidden-dims", "16", "--prior-hidden-dims", "16",
-                "--decoder-hidden-dims", "16", "--mlp.hidden-dims", "16", "--dagger.ema-decay", "0.5"]
+TINY_STUDENT = ["--teacher", str(REPO / "checkpoints" / "teacher.pt"), "--env-count", "2", "--eval-every", "0",
+                "--dagger.steps-per-env", "4", "--dagger.epoch-count", "1", "--dagger.mini-batch-count", "1",
+                "--encoder-hidden-dims", "16", "--prior-hidden-dims", "16", "--decoder-hidden-dims", "16",
+                "--mlp.hidden-dims", "16", "--dagger.ema-decay", "0.5"]
+
+
+def tiny_student(iterations: int) -> list[str]:
+    """The tiny student's flags, trained to ``iterations``."""
+    return [*TINY_STUDENT, "--iterations", str(iterations)]
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +43,7 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
     args = ablate.Args(sweep="arch", device="cpu", parallel=True, splits=("train",), noise_levels=(0,),
                        eval_env_count=2, seed_count=1, families=("idle_sway",), runs_dir=tmp_path / "runs",
                        out_dir=tmp_path / "out")
-    rows = ablate.main(args, TINY_STUDENT)
+    rows = ablate.main(args, tiny_student(1))
     assert [(r["value"], r["noise_level"]) for r in rows] == [("cvae", 0), ("mlp", 0)]
     for row in rows:
         assert row["iterations"] == 1 and row["clips"] == 1 and 0.0 <= row["success_rate"] <= 1.0
@@ -60,9 +65,7 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sweep"] == "arch"
 
     # Called again with more iterations, each value continues from its checkpoint; scored at another noise level.
-    more = [*TINY_STUDENT[:TINY_STUDENT.index("--iterations") + 1], "2",
-            *TINY_STUDENT[TINY_STUDENT.index("--iterations") + 2:]]
-    rows = ablate.main(ablate.Args(**{**vars(args), "noise_levels": (2,), "parallel": False}), more)
+    rows = ablate.main(ablate.Args(**{**vars(args), "noise_levels": (2,), "parallel": False}), tiny_student(2))
     assert [(r["value"], r["iterations"], r["noise_level"]) for r in rows] == [("cvae", 2, 2), ("mlp", 2, 2)]
     assert "resumed" in (tmp_path / "runs" / "arch" / "mlp" / "train.log").read_text()
 
@@ -76,10 +79,9 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
 
     # --train-only continues each run and scores nothing; --ema then scores the moving average of its weights (the
     # mean of its three iterates, not its last weights), shipped beside the checkpoint.
-    three = [*more[:more.index("--iterations") + 1], "3", *more[more.index("--iterations") + 2:]]
-    table = (tmp_path / "out" / "arch" / "table.md").read_text()
-    assert ablate.main(ablate.Args(**{**vars(args), "train_only": True}), three) == []
-    assert (tmp_path / "out" / "arch" / "table.md").read_text() == table
+    tabled = (tmp_path / "out" / "arch" / "table.md").read_text()
+    assert ablate.main(ablate.Args(**{**vars(args), "train_only": True}), tiny_student(3)) == []
+    assert (tmp_path / "out" / "arch" / "table.md").read_text() == tabled
     rows = ablate.main(ablate.Args(**{**vars(args), "eval_only": True, "ema": True}), [])
     assert [(r["value"], r["iterations"]) for r in rows] == [("cvae", 3), ("mlp", 3)]
     assert "moving averages" in (tmp_path / "out" / "arch" / "table.md").read_text()
