@@ -7,7 +7,8 @@ posture. In each frame Gauss–Newton steps minimise, in decreasing order of wei
    a micrometre: this is what pins the stance feet and makes the pelvis follow);
 2. lifted feet: link position equal to the spline target, orientation as firmly as the plan says (flat for
    steps, softly for kicks);
-3. the centre of mass ground projection on the plan's CoM target (balance);
+3. the centre of mass ground projection on the plan's CoM target (balance), and its height where the plan sets one
+   (the cart-table height profile of a gait);
 4. the pelvis orientation and the leg posture, softly (they choose among the remaining solutions).
 
 Joint limits (minus a margin) are an active set: a leg joint that would cross its bound is fixed at the bound and
@@ -124,8 +125,10 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
 
     # Task rows: per foot position (3) and orientation (3), CoM xy, pelvis orientation, leg posture, leg limit
     # zones, and the smoothing of every unknown.
+    com_axes = 2 if plan.com_z is None else 3
     foot_rows, com_rows, root_rows, leg_rows, zone_rows, smooth_rows = _consecutive(
-        6 * foot_count, 2, 3, leg_count, leg_count, unknown_count)
+        6 * foot_count, com_axes, 3, leg_count, leg_count, unknown_count)
+    com_target = plan.com_xy if plan.com_z is None else np.concatenate([plan.com_xy, plan.com_z[:, None]], axis=-1)
     row_count = smooth_rows.stop
     foot_slices = [(slice(foot_rows.start + 6 * f, foot_rows.start + 6 * f + 3),
                     slice(foot_rows.start + 6 * f + 3, foot_rows.start + 6 * f + 6)) for f in range(foot_count)]
@@ -187,8 +190,8 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
                 err[position] = plan.foot_pos[t, f] - data.xpos[body]
                 err[orientation] = rotvec_between(foot_rot[t, f], data.xmat[body].reshape(3, 3))
             mujoco.mj_jacSubtreeCom(model, data, jacp, geometry.pelvis_body_id)
-            jac[com_rows] = jacp[:2, cols]
-            err[com_rows] = plan.com_xy[t] - data.subtree_com[geometry.pelvis_body_id, :2]
+            jac[com_rows] = jacp[:com_axes, cols]
+            err[com_rows] = com_target[t] - data.subtree_com[geometry.pelvis_body_id, :com_axes]
             mujoco.mj_jacBody(model, data, jacp, jacr, geometry.pelvis_body_id)
             jac[root_rows] = jacr[:, cols]
             err[root_rows] = rotvec_between(root_rot[t], data.xmat[geometry.pelvis_body_id].reshape(3, 3))

@@ -47,11 +47,21 @@ class Plan:
     planted foot (steps keep the sole flat), 1 makes it a soft target (a kick may point the foot)."""
     com_xy: np.ndarray
     """Target ground projection of the centre of mass [m], shape [T, 2], world frame."""
+    com_z: np.ndarray | None = None
+    """Target height of the centre of mass [m], shape [T] (``None``: free, the legs' posture decides it)."""
 
     @property
     def frame_count(self) -> int:
         """Number of frames."""
         return int(self.joint_target.shape[0])
+
+    def frames(self, start: int, stop: int) -> Plan:
+        """The plan of frames ``start .. stop - 1``."""
+        cut = slice(start, stop)
+        return Plan(fps=self.fps, joint_target=self.joint_target[cut], root_rpy=self.root_rpy[cut],
+                    foot_pos=self.foot_pos[cut], foot_rpy=self.foot_rpy[cut], planted=self.planted[cut],
+                    orientation_release=self.orientation_release[cut], com_xy=self.com_xy[cut],
+                    com_z=None if self.com_z is None else self.com_z[cut])
 
 
 def default_posture() -> np.ndarray:
