@@ -8,11 +8,12 @@ import numpy as np
 
 from unitracker.motion.generator import families_static as static
 from unitracker.motion.generator import families_stepping as stepping
+from unitracker.motion.generator.families_locomotion import LOCOMOTION_PLANNERS, Planner
 from unitracker.motion.generator.geometry import RobotGeometry
 from unitracker.motion.generator.plan import MotionBuilder, Plan
 from unitracker.motion.generator.style import Stance, Writer, sample_stance
 
-__all__ = ["FAMILIES", "FINAL_REST", "Family", "MAX_DURATION", "MIN_DURATION", "build_plan", "family_spec"]
+__all__ = ["ALL_FAMILIES", "FAMILIES", "FINAL_REST", "LOCOMOTION_FAMILIES", "Family", "MAX_DURATION", "MIN_DURATION", "build_plan", "family_spec"]
 
 MIN_DURATION = 4.0
 """Shortest clip [s]."""
@@ -34,6 +35,13 @@ class Family:
     """Shortest segment [s] the writer can fill."""
     stance: Stance = Stance.DEFAULT
     """Range of the initial stance width."""
+    planner: Planner | None = None
+    """Plans a whole clip from a footstep plan instead of a writer (the locomotion families)."""
+    max_duration: float = MAX_DURATION
+    """Longest clip [s] the family draws."""
+    dynamic: bool = False
+    """Gated dynamically (ZMP and flight, :data:`~unitracker.motion.generator.gates.DYNAMIC_LIMITS`) rather than
+    quasi-statically."""
 
 
 _FAMILIES = (
@@ -51,10 +59,17 @@ _FAMILIES = (
     Family("blend", None, 6.0, Stance.NARROW),
 )
 
-FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES)
-"""Names of the procedural motion families, in a fixed order."""
+_LOCOMOTION = tuple(Family(name, None, 8.0, planner=planner, max_duration=16.0, dynamic=True)
+                    for name, planner in LOCOMOTION_PLANNERS.items())
 
-_BY_NAME = {f.name: f for f in _FAMILIES}
+FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES)
+"""Names of the quasi-static procedural families of the embedded default set, in a fixed order."""
+LOCOMOTION_FAMILIES: tuple[str, ...] = tuple(f.name for f in _LOCOMOTION)
+"""Names of the dynamically balanced locomotion families (the corpus), in a fixed order."""
+ALL_FAMILIES: tuple[str, ...] = FAMILIES + LOCOMOTION_FAMILIES
+"""Every family."""
+
+_BY_NAME = {f.name: f for f in _FAMILIES + _LOCOMOTION}
 _PARTS = tuple(f for f in _FAMILIES if f.writer is not None)
 
 
@@ -65,7 +80,7 @@ def family_spec(name: str) -> Family:
         KeyError: naming the known families, if ``name`` is not one.
     """
     if name not in _BY_NAME:
-        raise KeyError(f"unknown motion family {name!r}; known: {', '.join(FAMILIES)}")
+        raise KeyError(f"unknown motion family {name!r}; known: {', '.join(ALL_FAMILIES)}")
     return _BY_NAME[name]
 
 
@@ -90,7 +105,9 @@ def build_plan(name: str, rng: np.random.Generator, scale: float, geometry: Robo
     """The plan of one clip of family ``name``: its duration, stance and motion drawn from ``rng``, amplitudes
     multiplied by ``scale``."""
     family = family_spec(name)
-    duration = float(rng.uniform(max(MIN_DURATION, family.min_duration), MAX_DURATION))
+    duration = float(rng.uniform(max(MIN_DURATION, family.min_duration), family.max_duration))
+    if family.planner is not None:
+        return family.planner(rng, scale, geometry, fps, duration)
     half_width, toe_out = sample_stance(rng, scale, family.stance)
     builder = MotionBuilder(geometry, fps, half_width=half_width, toe_out=toe_out)
     writer = family.writer or _blend

@@ -16,7 +16,7 @@ import numpy as np
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.fk import clip_from_joints
 from unitracker.motion.generator.families import FAMILIES, build_plan, family_spec
-from unitracker.motion.generator.gates import GateLimits, GateReport, gate_report
+from unitracker.motion.generator.gates import DYNAMIC_LIMITS, GateLimits, GateReport, gate_report
 from unitracker.motion.generator.geometry import robot_geometry
 from unitracker.motion.generator.ik import IKConfig, IKResult, solve_plan
 
@@ -48,6 +48,11 @@ class GeneratorConfig:
     """The quality gates every returned clip meets."""
     ik: IKConfig = field(default_factory=IKConfig)
     """Weights and limits of the plan IK."""
+    dynamic_gates: GateLimits = DYNAMIC_LIMITS
+    """The gates of the dynamic (locomotion) families."""
+    dynamic_ik: IKConfig = IKConfig(com_weight=1e7, limit_zone=0.04, iteration_count=40, smoothing_weight=100.0)
+    """The plan IK of the dynamic families: the CoM held closer (its second differences set the ZMP), and the knees
+    free to straighten to 0.1 rad as in the real walks."""
 
 
 class GateFailure(RuntimeError):
@@ -73,16 +78,17 @@ def _rng(family: str, seed: int, attempt: int) -> np.random.Generator:
 
 def _generate(family: str, seed: int, config: GeneratorConfig) -> tuple[MotionClip, GateReport, int, IKResult]:
     """The first attempt at ``(family, seed)`` that meets the gates, with its report, attempt and IK solution."""
-    family_spec(family)
+    dynamic = family_spec(family).dynamic
+    gates, ik = (config.dynamic_gates, config.dynamic_ik) if dynamic else (config.gates, config.ik)
     geometry = robot_geometry()
     failures: list[tuple[str, ...]] = []
     for attempt in range(config.attempt_count):
         scale = config.amplitude_scale * config.shrink**attempt
         plan = build_plan(family, _rng(family, seed, attempt), scale, geometry, config.fps)
-        solved = solve_plan(plan, geometry, config.ik)
+        solved = solve_plan(plan, geometry, ik)
         clip = _clip(family, seed, config.fps, solved.root_pos, solved.root_quat_xyzw, solved.joint_pos)
-        report = gate_report(clip, limits=config.gates, geometry=geometry)
-        violations = report.violations(config.gates)
+        report = gate_report(clip, limits=gates, geometry=geometry)
+        violations = report.violations(gates)
         if not violations:
             return clip, report, attempt, solved
         failures.append(violations)

@@ -1,0 +1,378 @@
+"""Walking and running plans: footsteps, swing feet with heel strike and toe-off, the ZMP path, and the CoM that
+the cart-table model (:mod:`unitracker.motion.generator.lipm`) derives from it.
+
+A gait is a list of body displacements, one per step, in the body's heading frame. Step ``k`` moves the body pose
+``B_{k-1} → B_k`` and puts the swing foot down at ``B_k`` plus half the stance width to its side; the swing feet
+alternate. The swing foot lifts ``lift_delay`` after the other foot landed: a positive delay is double support
+(walking), a negative one a flight phase (running). The ZMP rolls from heel to toe along each stance foot and
+moves between the feet as the weight transfers in double support; the CoM follows from it and from the planned
+height profile (highest at mid-stance when walking; a spring-like stance and ballistic flight when running).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from unitracker import robot
+from unitracker.motion.generator.geometry import RobotGeometry
+from unitracker.motion.generator.lipm import GRAVITY, com_for_zmp
+from unitracker.motion.generator.plan import Plan, default_posture
+from unitracker.motion.generator.profiles import bump, minimum_jerk, plateau, rot_rpy, rotz
+from unitracker.motion.generator.style import SIDES, arm, merge
+
+__all__ = ["GaitStyle", "Step", "footsteps", "gait_plan"]
+
+_RUN_CLEARANCE = 0.025
+"""Height [m] a running swing foot gains over the first 12 % of its swing (and loses over the last)."""
+
+
+@dataclass(frozen=True)
+class Step:
+    """One swing of one foot."""
+
+    foot: int
+    """Swing foot (0 = left, 1 = right)."""
+    lift: float
+    """Lift-off time [s]."""
+    land: float
+    """Touchdown time [s]."""
+    xy: np.ndarray
+    """Landing position of the foot's link origin [m], shape [2], world frame (foot flat)."""
+    yaw: float
+    """Landing yaw of the foot [rad]."""
+    forward: float
+    """Forward component [m] of the foot's move in its landing heading frame (negative: a backward step)."""
+
+
+@dataclass(frozen=True)
+class GaitStyle:
+    """How a gait moves besides its footsteps."""
+
+    com_height: float
+    """Mean CoM height [m] while stepping (standing phases use it too)."""
+    bob: float = 0.0
+    """Peak-to-peak CoM height oscillation [m] of a walking step of :attr:`reference_step` length."""
+    running: bool = False
+    """Spring-like stance and ballistic flight for the CoM height (``lift_delay < 0``) instead of a walking bob."""
+    apex: float = 0.06
+    """Swing foot clearance [m] above its lift and landing heights at mid-swing."""
+    heel_strike: float = 0.0
+    """Toe-up foot pitch [rad] at touchdown of a forward step of :attr:`reference_step` length."""
+    toe_off: float = 0.0
+    """Toe-down foot pitch [rad] at lift-off of a forward step of :attr:`reference_step` length."""
+    rocker_time: float = 0.12
+    """Duration [s] of the heel-strike and toe-off rotations in stance."""
+    zmp_heel: float = 0.02
+    """How far [m] behind the sole centre the ZMP enters a stance foot of a forward step."""
+    zmp_toe: float = 0.035
+    """How far [m] ahead of the sole centre the ZMP leaves a stance foot of a forward step."""
+    zmp_inset: float = 0.006
+    """How far [m] inside the sole centre line, towards the other foot, the ZMP runs in single support."""
+    reference_step: float = 0.8
+    """Distance [m] a swing foot travels at which the rocker angles, the ZMP roll, the bob and the arm swing take
+    their full values (a stride: twice the step length)."""
+    arm_swing: float = 0.0
+    """Shoulder pitch amplitude [rad] when the feet are :attr:`reference_step` / 2 apart (arms against the legs)."""
+    arm_out: float = 0.0
+    """Shoulder roll outward [rad] while stepping, so that the swinging hands clear the hips."""
+    elbow: float = 0.0
+    """Extra elbow bend [rad] while stepping."""
+    waist_counter: float = 0.0
+    """Waist yaw amplitude [rad] turning the torso against the pelvis with the arm swing."""
+    lean: float = 0.0
+    """Forward pelvis pitch [rad] while stepping."""
+    lean_per_acceleration: float = 0.03
+    """Extra forward pelvis pitch [rad] per m/s² of forward CoM acceleration."""
+
+
+def footsteps(start_xy: np.ndarray, start_yaw: float, moves: np.ndarray, durations: np.ndarray, *, first_foot: int,
+              half_width: float, toe_out: float, start_time: float, lift_delay: float,
+              close: bool = True) -> list[Step]:
+    """The steps of a gait from body displacements.
+
+    Args:
+        start_xy: Body position [m] at the start (the midpoint of the feet), shape [2].
+        start_yaw: Body heading [rad] at the start.
+        moves: Body displacement of each step (forward, left [m], turn [rad]) in the heading frame before the step,
+            shape [N, 3].
+        durations: Time [s] from one touchdown to the next (the first: from lift-off to touchdown), shape [N].
+        first_foot: The foot that swings first (0 = left).
+        half_width: Half the lateral distance [m] of the feet's link origins.
+        toe_out: Outward yaw of each foot [rad] from the heading.
+        start_time: Lift-off time [s] of the first step.
+        lift_delay: Time [s] from one touchdown to the next lift-off (negative: flight).
+        close: End with a step of the trailing foot beside the other (no body motion).
+    """
+    side = np.array([1.0, -1.0])
+    pose = np.array([start_xy[0], start_xy[1], start_yaw], dtype=np.float64)
+    feet_xy = pose[None, :2] + side[:, None] * half_width * rotz(start_yaw)[:2, 1][None]
+    steps: list[Step] = []
+    lift = start_time
+    foot = first_foot
+    moves = list(np.asarray(moves, dtype=np.float64))
+    durations = list(np.asarray(durations, dtype=np.float64))
+    if close:
+        moves.append(np.zeros(3))
+        durations.append(durations[-1] if durations else 0.5)
+    for k, (move, duration) in enumerate(zip(moves, durations)):
+        heading = rotz(pose[2])[:2, :2]
+        pose = pose + np.array([*(heading @ move[:2]), move[2]])
+        across = rotz(pose[2])[:2, 1]
+        xy = pose[:2] + side[foot] * half_width * across
+        yaw = pose[2] + side[foot] * toe_out
+        forward = float(rotz(pose[2])[:2, 0] @ (xy - feet_xy[foot]))
+        swing = duration if k == 0 else duration - lift_delay
+        steps.append(Step(foot=foot, lift=lift, land=lift + swing, xy=xy, yaw=float(yaw), forward=forward))
+        feet_xy[foot] = xy
+        lift = lift + swing + lift_delay
+        foot = 1 - foot
+    return steps
+
+
+def _pivot_origin(pivot_w: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, pivot_b: np.ndarray) -> np.ndarray:
+    """Foot link origins [m], shape [n, 3], of a foot pitched about a sole point ``pivot_b`` (foot frame) that stays
+    at ``pivot_w`` [m], shape [n, 3]."""
+    rot = rot_rpy(np.zeros_like(pitch), pitch, yaw)
+    return pivot_w - rot @ pivot_b
+
+
+@dataclass
+class _FootTrack:
+    pos: np.ndarray  # [T, 3]
+    pitch: np.ndarray  # [T]
+    yaw: np.ndarray  # [T]
+    contact: np.ndarray  # [T] bool
+    roll: np.ndarray  # [T] stance progress of the ZMP along the foot [m] (forward of the sole centre)
+
+
+def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps: list[Step], style: GaitStyle,
+                geometry: RobotGeometry, foot: int) -> _FootTrack:
+    """Per-frame pose, contact and ZMP roll of one foot."""
+    frame_count = len(times)
+    z0 = geometry.sole_height
+    toe_b = np.array([geometry.sole_points_b[foot, :, 0].max(), 0.0, -z0])
+    heel_b = np.array([geometry.sole_points_b[foot, :, 0].min(), 0.0, -z0])
+    centre_x = float(geometry.sole_centre_b[foot, 0])
+    pos = np.tile([start_xy[0], start_xy[1], z0], (frame_count, 1)).astype(np.float64)
+    yaw = np.full(frame_count, start_yaw, dtype=np.float64)
+    pitch = np.zeros(frame_count)
+    contact = np.ones(frame_count, dtype=bool)
+    roll = np.zeros(frame_count)
+    mine = [s for s in steps if s.foot == foot]
+    xy, heading, arrived = np.asarray(start_xy, dtype=np.float64), float(start_yaw), 0.0
+    strike_prev = 0.0
+    forward_prev = 0.0
+    for i, step in enumerate(mine):
+        share = float(np.clip(step.forward / style.reference_step, -1.0, 1.0))
+        strike = style.heel_strike * max(share, 0.0)
+        toe = style.toe_off * max(share, 0.0)
+        # Stance before this lift: heel rocker after the last touchdown, ZMP roll, toe rocker before lift-off.
+        stance = (times >= arrived) & (times < step.lift)
+        if i > 0 and strike_prev > 0.0:
+            u = np.clip((times - arrived) / style.rocker_time, 0.0, 1.0)
+            rocking = stance & (times < arrived + style.rocker_time)
+            p = -strike_prev * (1.0 - minimum_jerk(u[rocking]))
+            heel_w = np.array([*xy, 0.0]) + rotz(heading) @ (heel_b * [1, 1, 0])
+            pitch[rocking] = p
+            pos[rocking] = _pivot_origin(np.repeat(heel_w[None], rocking.sum(), 0), np.full(rocking.sum(), heading),
+                                         p, heel_b)
+        if toe > 0.0:
+            u = np.clip((times - (step.lift - style.rocker_time)) / style.rocker_time, 0.0, 1.0)
+            rocking = stance & (times >= step.lift - style.rocker_time)
+            p = toe * minimum_jerk(u[rocking])
+            toe_w = np.array([*xy, 0.0]) + rotz(heading) @ (toe_b * [1, 1, 0])
+            pitch[rocking] = p
+            pos[rocking] = _pivot_origin(np.repeat(toe_w[None], rocking.sum(), 0), np.full(rocking.sum(), heading),
+                                         p, toe_b)
+        stance_length = max(step.lift - arrived, 1e-6)
+        u = np.clip((times - arrived) / stance_length, 0.0, 1.0)
+        direction = forward_prev if i else step.forward
+        scale = float(np.clip(abs(direction) / style.reference_step, 0.0, 1.0)) * np.sign(direction)
+        along = scale * (-style.zmp_heel + (style.zmp_heel + style.zmp_toe) * u) if i else 0.0 * u
+        roll[stance] = centre_x + np.asarray(along)[stance] if i else centre_x
+        # Swing from the lift-off pose to the landing pose.
+        lift_pos = _pivot_origin((np.array([*xy, 0.0]) + rotz(heading) @ (toe_b * [1, 1, 0]))[None],
+                                 np.array([heading]), np.array([toe]), toe_b)[0]
+        land_heel = np.array([*step.xy, 0.0]) + rotz(step.yaw) @ (heel_b * [1, 1, 0])
+        land_pos = _pivot_origin(land_heel[None], np.array([step.yaw]), np.array([-strike]), heel_b)[0]
+        swinging = (times >= step.lift) & (times < step.land)
+        s = (times[swinging] - step.lift) / (step.land - step.lift)
+        # A walking foot rises before it moves across; a running foot moves off at once, as the body runs ahead.
+        # A running foot also clears the ground quickly (a step of 2.5 cm over the first and last 12 % of the
+        # swing), so that its sole does not skim the floor while it moves.
+        across = minimum_jerk((s - 0.03) / 0.87) if style.running else minimum_jerk((s - 0.08) / 0.84)
+        clearance = _RUN_CLEARANCE * plateau(s, 0.12) if style.running else 0.0
+        pos[swinging, :2] = lift_pos[None, :2] + across[:, None] * (land_pos[:2] - lift_pos[:2])[None]
+        pos[swinging, 2] = (lift_pos[2] + minimum_jerk(s) * (land_pos[2] - lift_pos[2]) + style.apex * bump(s)
+                            + clearance)
+        yaw[swinging] = heading + across * (step.yaw - heading)
+        pitch[swinging] = toe + minimum_jerk(s) * (-strike - toe)
+        contact[swinging] = False
+        # After landing: flat at the new pose (the heel rocker of the next stance overwrites its first frames).
+        after = times >= step.land
+        pos[after] = [step.xy[0], step.xy[1], z0]
+        yaw[after] = step.yaw
+        pitch[after] = 0.0
+        roll[after] = centre_x
+        xy, heading, arrived, strike_prev, forward_prev = np.asarray(step.xy), step.yaw, step.land, strike, step.forward
+    if mine and strike_prev > 0.0:
+        rocking = (times >= arrived) & (times < arrived + style.rocker_time)
+        u = np.clip((times[rocking] - arrived) / style.rocker_time, 0.0, 1.0)
+        p = -strike_prev * (1.0 - minimum_jerk(u))
+        heel_w = np.array([*xy, 0.0]) + rotz(heading) @ (heel_b * [1, 1, 0])
+        pitch[rocking] = p
+        pos[rocking] = _pivot_origin(np.repeat(heel_w[None], rocking.sum(), 0), np.full(rocking.sum(), heading), p,
+                                     heel_b)
+    return _FootTrack(pos=pos, pitch=pitch, yaw=yaw, contact=contact, roll=roll)
+
+
+def _weights(times: np.ndarray, steps: list[Step], settle: float) -> np.ndarray:
+    """Share of the support on each foot, shape [T, 2]: 0.5 each at rest, all on the stance foot in single support,
+    moving linearly between the feet in double support (and over ``settle`` [s] before the first lift-off and
+    after the last touchdown)."""
+    keys_t = [0.0]
+    keys_w = [0.5]
+    if steps:
+        first = steps[0]
+        keys_t += [max(first.lift - settle, 0.0), first.lift]
+        keys_w += [0.5, 1.0 if first.foot == 0 else 0.0]
+        for step, following in zip(steps, steps[1:] + [None]):
+            on_swing = 0.0 if step.foot == 0 else 1.0  # right share when the weight is on the landed foot
+            keys_t.append(step.land)
+            keys_w.append(keys_w[-1])
+            if following is None:
+                keys_t.append(step.land + settle)
+                keys_w.append(0.5)
+            else:
+                keys_t.append(max(following.lift, step.land))
+                keys_w.append(on_swing)
+    right = np.interp(times, np.array(keys_t), np.array(keys_w))
+    return np.stack([1.0 - right, right], axis=-1)
+
+
+def _height_profile(times: np.ndarray, steps: list[Step], style: GaitStyle, fps: float) -> np.ndarray:
+    """CoM height [m] per frame."""
+    z = np.full(len(times), style.com_height)
+    if not steps:
+        return z
+    if style.running:
+        return _running_height(times, steps, style, fps)
+    # Walking: highest at mid single support, lowest in double support; amplitude with the step length.
+    mids = np.array([(s.lift + s.land) / 2.0 for s in steps])
+    amps = np.array([style.bob * min(abs(s.forward) / style.reference_step, 1.0) for s in steps])
+    phase = np.interp(times, mids, np.arange(len(steps)), left=np.nan, right=np.nan)
+    amplitude = np.interp(times, mids, amps)
+    ramp_in = minimum_jerk((times - steps[0].lift) / max(mids[0] - steps[0].lift, 1e-6))
+    ramp_out = minimum_jerk((steps[-1].land - times) / max(steps[-1].land - mids[-1], 1e-6))
+    wave = np.where(np.isnan(phase), 1.0, np.cos(2.0 * np.pi * np.nan_to_num(phase)))
+    return z + 0.5 * amplitude * ramp_in * ramp_out * wave
+
+
+def _running_height(times: np.ndarray, steps: list[Step], style: GaitStyle, fps: float) -> np.ndarray:
+    """CoM height [m] of a run: a half-sine vertical support while a foot is down and none in flight, whose
+    impulse over each period (one stance start to the next) equals the weight's, integrated twice, drift removed.
+    Frames before the first touchdown and after the last stance stay at :attr:`GaitStyle.com_height`."""
+    # Stance intervals: each landed foot until its next lift-off, two steps later (the run's first lift-off, from
+    # rest, is left out: a run's planner cuts its clip from the periodic middle).
+    stance_time = steps[0].land - steps[2].lift if len(steps) > 2 else 0.2
+    starts = [s.land for s in steps]
+    ends = [steps[k + 2].lift if k + 2 < len(steps) else steps[k].land + max(stance_time, 0.1)
+            for k in range(len(steps))]
+    support = np.zeros(len(times))
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        following = starts[k + 1] if k + 1 < len(starts) else a + (starts[k] - starts[k - 1])
+        inside = (times >= a) & (times < b)
+        if not inside.any():
+            continue
+        u = (times[inside] - a) / max(b - a, 1e-6)
+        pulse = np.sin(np.pi * u)
+        # Scaled so that the frames of one period sum to the weight's impulse exactly (a drift-free height).
+        period_frames = int(((times >= a) & (times < following)).sum())
+        support[inside] = GRAVITY * period_frames * pulse / pulse.sum()
+    active = (times >= starts[0]) & (times < ends[-1])
+    acc = np.where(active, support - GRAVITY, 0.0)
+    # Integrated so that the central second difference at frame t (what the gates measure) is acc[t].
+    velocity = np.concatenate([[0.0], np.cumsum(acc[:-1])]) / fps
+    height = np.cumsum(velocity) / fps
+    z = np.full(len(times), style.com_height)
+    if active.sum() > 2:
+        t = times[active]
+        slope, intercept = np.polyfit(t, height[active], 1)
+        wave = height[active] - (slope * t + intercept)
+        z[active] = style.com_height + wave - wave.mean()
+    return z
+
+
+def gait_plan(*, start_xy: np.ndarray, start_yaw: float, half_width: float, toe_out: float, steps: list[Step],
+              duration: float, style: GaitStyle, geometry: RobotGeometry, fps: float, settle: float = 0.4,
+              posture: np.ndarray | None = None) -> Plan:
+    """The plan of a gait from rest to rest (or through, for padded runs) over ``duration`` [s].
+
+    Args:
+        start_xy: Body position [m] at the start, shape [2]; the feet stand ``half_width`` to either side.
+        start_yaw: Body heading [rad] at the start; each foot is turned out by ``toe_out`` [rad].
+        steps: From :func:`footsteps`.
+        duration: Length of the plan [s].
+        style: Height, rockers, ZMP roll and posture.
+        settle: Time [s] of the weight shifts before the first lift-off and after the last touchdown.
+        posture: Joint posture [rad], shape [T, 29], to add the arm swing to (default: the default posture).
+    """
+    frame_count = int(round(duration * fps)) + 1
+    times = np.arange(frame_count) / fps
+    side = np.array([1.0, -1.0])
+    across = rotz(start_yaw)[:2, 1]
+    start_feet = np.asarray(start_xy)[None] + side[:, None] * half_width * across[None]
+    tracks = [_foot_track(times, start_feet[f], start_yaw + side[f] * toe_out, steps, style, geometry, f)
+              for f in range(2)]
+    weights = _weights(times, steps, settle)
+    # The ZMP: each foot's rolling point (a little inside its centre line), weighted by its share of the support.
+    points = []
+    for f, track in enumerate(tracks):
+        inward = -side[f] * style.zmp_inset
+        local = np.stack([track.roll, np.full(frame_count, float(geometry.sole_centre_b[f, 1]) + inward)], axis=-1)
+        flat_yaw = rotz(track.yaw)[:, :2, :2]
+        points.append(track.pos[:, :2] + np.einsum("tij,tj->ti", flat_yaw, local))
+    weights = np.where(np.stack([t.contact for t in tracks], axis=-1), weights, 0.0)
+    total = weights.sum(axis=1, keepdims=True)
+    weights = np.where(total > 0.0, weights / np.maximum(total, 1e-9), 0.5)
+    zmp_xy = weights[:, :1] * points[0] + weights[:, 1:] * points[1]
+    com_z = _height_profile(times, steps, style, fps)
+    com_xy = com_for_zmp(zmp_xy, com_z, fps, start_xy=zmp_xy[0], end_xy=zmp_xy[-1])
+
+    heading = np.unwrap(np.stack([t.yaw for t in tracks], axis=-1), axis=0).mean(axis=1)
+    acc = np.gradient(np.gradient(com_xy, 1.0 / fps, axis=0), 1.0 / fps, axis=0)
+    forward_acc = np.einsum("ti,ti->t", acc, np.stack([np.cos(heading), np.sin(heading)], axis=-1))
+    kernel = np.hanning(int(fps * 0.5) | 1)
+    forward_acc = np.convolve(forward_acc, kernel / kernel.sum(), mode="same")
+    stepping = _stepping_envelope(times, steps, settle)
+    pitch = stepping * style.lean + style.lean_per_acceleration * forward_acc
+    root_rpy = np.stack([np.zeros(frame_count), pitch, heading], axis=-1)
+
+    # Arms against the legs: the arm opposite to the forward foot swings forward.
+    head = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    lead = np.einsum("ti,ti->t", tracks[0].pos[:, :2] - tracks[1].pos[:, :2], head) / (0.5 * style.reference_step)
+    lead = np.clip(lead, -1.5, 1.5)
+    joints = np.repeat(default_posture()[None], frame_count, 0) if posture is None else np.array(posture)
+    offsets = merge(arm(SIDES[0], pitch=style.arm_swing * lead, roll=style.arm_out * stepping,
+                        elbow=style.elbow * stepping),
+                    arm(SIDES[1], pitch=-style.arm_swing * lead, roll=style.arm_out * stepping,
+                        elbow=style.elbow * stepping),
+                    {"waist_yaw_joint": -style.waist_counter * lead})
+    for name, value in offsets.items():
+        joints[:, robot.JOINT_NAMES.index(name)] += value
+    foot_pos = np.stack([t.pos for t in tracks], axis=1)
+    foot_rpy = np.stack([np.stack([np.zeros(frame_count), t.pitch, t.yaw], axis=-1) for t in tracks], axis=1)
+    planted = np.stack([t.contact for t in tracks], axis=-1)
+    return Plan(fps=fps, joint_target=joints, root_rpy=root_rpy, foot_pos=foot_pos, foot_rpy=foot_rpy,
+                planted=planted, orientation_release=np.zeros((frame_count, 2)), com_xy=com_xy, com_z=com_z)
+
+
+def _stepping_envelope(times: np.ndarray, steps: list[Step], settle: float) -> np.ndarray:
+    """0 at rest, rising to 1 over the weight shift before the first lift-off and falling after the last
+    touchdown."""
+    if not steps:
+        return np.zeros(len(times))
+    start, end = steps[0].lift, steps[-1].land
+    return minimum_jerk((times - (start - settle)) / settle) * minimum_jerk((end + settle - times) / settle)
