@@ -4,7 +4,8 @@
     python train/evaluate.py --policy replay --split test            # the PD-replay baseline
 
 Writes ``clips.csv`` (per clip: the metrics, the failure that ended the clip, root-relative MPKPE, root drift),
-``summary.json`` (overall, over successful clips, failure counts, per family), ``summary.png`` and
+``summary.json`` (overall, over successful clips, failure counts, per family and per evaluation group: procedural
+static, locomotion, whole-body, real), ``summary.png`` and
 ``keypoints.csv`` (per keypoint: mean error and mean signed offset, forward/left/up in the reference's heading
 frame, mm) under ``--out-dir``; the last line printed is ``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist",
 "mpkpe_local_mm", "clips"}``.
@@ -39,7 +40,11 @@ class Args:
     noise_level: int = 0
     """Student observation noise level (0, 1, 2)."""
     seed_count: int = 25
-    """Generator seeds per family of the procedural dataset."""
+    """Generator seeds per family of the procedural dataset (not with ``--corpus``)."""
+    corpus: bool = False
+    """The corpus (:mod:`unitracker.motion.corpus`: locomotion families, more seeds) instead of the default set."""
+    workers: int = 1
+    """Processes generating procedural clips that are not cached yet."""
     families: tuple[str, ...] | None = None
     """Procedural families of the dataset (``None``: all; ``--families`` with no name: none, so that with ``--real``
     the real clips stand alone)."""
@@ -58,7 +63,7 @@ def main(args: Args) -> None:
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.env.config import trained_env_config
     from unitracker.eval.policies import policy_from_checkpoint
-    from unitracker.eval.report import summary_line, write_report
+    from unitracker.eval.report import group_table, summary_line, write_report
     from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
@@ -71,7 +76,7 @@ def main(args: Args) -> None:
             print(f"warning: {args.checkpoint} was trained with --seed-count {trained['seed_count']}; with "
                   f"{args.seed_count} the split is another, and clips it trained on can be in this {args.split} split")
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, families=args.families, real=args.real,
-                                            motions=args.motions))
+                                            motions=args.motions, corpus=args.corpus, workers=args.workers))
     clips = dataset.split_clips(Split(args.split))
     if not clips:
         raise SystemExit(f"the {args.split} split is empty")
@@ -93,6 +98,7 @@ def main(args: Args) -> None:
     families = {clip.name: dataset.manifest.entry(clip.name).family for clip in clips}
     for path in write_report(args.out_dir, metrics, families, title=f"{name} on {args.split} ({len(clips)} clips)"):
         print(f"wrote {path}")
+    print(group_table(json.loads((args.out_dir / "summary.json").read_text())))
     print(json.dumps(summary_line(metrics)))
 
 

@@ -75,7 +75,12 @@ class Args:
     time_budget_s: float | None = None
     """Stop (with a checkpoint) when the next iteration would end past this wall time."""
     seed_count: int = 25
-    """Generator seeds per family of the procedural dataset."""
+    """Generator seeds per family of the procedural dataset (not with ``--corpus``)."""
+    corpus: bool = False
+    """Train on the corpus (:mod:`unitracker.motion.corpus`: locomotion families, more seeds) instead of the
+    embedded default set."""
+    workers: int = 1
+    """Processes generating procedural clips that are not cached yet (16 rebuild the corpus in about 2 minutes)."""
     families: tuple[str, ...] | None = None
     """Procedural families of the dataset (``None``: all; ``--families`` with no name: none, so that the
     ``--real`` or ``--motions`` clips stand alone)."""
@@ -98,7 +103,7 @@ def main(args: Args) -> None:
     seed = context.seed(args.seed)
 
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, families=args.families, real=args.real,
-                                            motions=args.motions))
+                                            motions=args.motions, corpus=args.corpus, workers=args.workers))
     clips = dataset.split_clips(Split.TRAIN)
     library = MotionLibrary.from_clips(clips, device=str(device))
     config = teacher_env_config(args.env_count)

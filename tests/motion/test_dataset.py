@@ -180,7 +180,7 @@ def test_default_dataset_without_real_clips(monkeypatch, synthetic_clips, tmp_pa
     boxes = dataclasses.replace(procedural[0], name="proc/box_lift/000", source="procedural:box_lift:seed=0")
     calls = []
 
-    def fake_generate(*, seed_count=25, families=None):
+    def fake_generate(*, seed_count=25, families=None, workers=1):
         calls.append((seed_count, families))
         return procedural + [boxes]
 

@@ -11,11 +11,23 @@ from pathlib import Path
 from unitracker import robot
 from unitracker.eval.figures import save_figure
 from unitracker.eval.metrics import ClipMetrics, pooled_keypoint_errors_mm, summarize
+from unitracker.motion.corpus import EvaluationGroup, evaluation_group
 
 __all__ = ["KEYPOINT_COLUMNS", "summary_line", "write_report"]
 
 KEYPOINT_COLUMNS = ("keypoint", "error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm")
 """Header of ``keypoints.csv``."""
+
+
+def group_table(summary: dict) -> str:
+    """The ``groups`` of a :func:`write_report` summary as a plain-text table: clips, SR, MPKPE, Vel-Dist, Acc-Dist."""
+    lines = [f"{'group':<24}{'clips':>7}{'SR %':>8}{'MPKPE mm':>10}{'Vel-Dist':>10}{'Acc-Dist':>10}"]
+    for group, row in summary["groups"].items():
+        def cell(key, scale=1.0, digits=1):
+            return "n/a" if row[key] is None else f"{row[key] * scale:.{digits}f}"
+        lines.append(f"{group:<24}{row['clips']:>7d}{cell('success_rate', 100.0):>8}{cell('mpkpe_mm'):>10}"
+                     f"{cell('vel_dist', digits=3):>10}{cell('acc_dist', digits=2):>10}")
+    return "\n".join(lines)
 
 
 def summary_line(metrics: list[ClipMetrics]) -> dict:
@@ -32,7 +44,8 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
 
     ``summary.json`` holds the metrics over all clips and over the successful ones (whose ``success_rate`` is still
     that of all clips), the count of each failure
-    termination (``{"tracking": 3, "fall": 1}``) and the metrics per family. ``keypoints.csv``: per keypoint,
+    termination (``{"tracking": 3, "fall": 1}``), the metrics per family and per evaluation group
+    (:func:`unitracker.motion.corpus.evaluation_group`: procedural static, locomotion, whole-body, real). ``keypoints.csv``: per keypoint,
     the mean distance and the mean signed offset (forward, left, up, in the reference's heading frame) over every
     tracked frame, in mm.
 
@@ -52,13 +65,16 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
                              f"{m.mpkpe_mm:.3f}", f"{m.vel_dist:.5f}", f"{m.acc_dist:.5f}", m.failure,
                              f"{m.mpkpe_local_mm:.3f}", f"{m.root_drift_m:.4f}"])
     by_family = defaultdict(list)
+    by_group = defaultdict(list)
     for m in metrics:
         by_family[families.get(m.name, "other")].append(m)
+        by_group[evaluation_group(families.get(m.name, "other"))].append(m)
     summary = {
         "all": summary_line(metrics),
         "successful": {k: v for k, v in summarize(metrics, successful_only=True).to_dict().items() if k != "clips"},
         "failures": dict(sorted(Counter(m.failure for m in metrics if m.failure).items())),
         "families": {family: summary_line(ms) for family, ms in sorted(by_family.items())},
+        "groups": {group: summary_line(by_group[group]) for group in EvaluationGroup.ALL if by_group[group]},
     }
     json_path = out_dir / "summary.json"
     json_path.write_text(json.dumps(summary, indent=1, allow_nan=False))
