@@ -208,3 +208,25 @@ def test_forward_difference_velocities_pass(clip, kinematics):
     late = dataclasses.replace(clip, body_lin_vel_w=(ahead - clip.body_pos_w) * clip.fps,
                                joint_vel=(joint_ahead - clip.joint_pos) * clip.fps)
     validate(late, kinematics=kinematics)
+
+
+def _shifted(clip, offset):
+    """The clip moved rigidly by ``offset`` [m] (bodies and root; velocities unchanged)."""
+    return dataclasses.replace(clip, body_pos_w=clip.body_pos_w + np.asarray(offset, dtype=np.float64))
+
+
+@pytest.mark.parametrize(("offset", "message"), [
+    ((1e9, 0.0, 0.0), r"root x is 1e\+09 m at frame 0, beyond the horizontal bound of ±10000 m"),
+    ((0.0, -2e4, 0.0), r"root y is -20000.* beyond the horizontal bound"),
+    ((0.0, 0.0, 75.24), r"root height is 76 m at frame 0, outside \[-0.5, 3\] m .*centimetres"),
+])
+def test_huge_coordinates_refused(clip, kinematics, offset, message):
+    with pytest.raises(MotionFileError, match=r"^/data/far\.npz: " + message):
+        validate(_shifted(clip, offset), path="/data/far.npz", kinematics=kinematics)
+
+
+def test_coordinates_within_bounds_pass(clip, kinematics):
+    far = validate(_shifted(clip, (9.9e3, -9.9e3, 0.5)), kinematics=kinematics)
+    np.testing.assert_array_equal(far.body_pos_w, clip.body_pos_w + [9.9e3, -9.9e3, 0.5])
+    with pytest.raises(MotionFileError, match=r"root y is -0\.5387\d* m at frame 0, beyond .* ±0\.5 m"):
+        validate(clip, kinematics=kinematics, config=ValidationConfig(root_horizontal_limit=0.5))

@@ -30,7 +30,26 @@ from unitracker.motion.clip import (
     quat_rotate,
 )
 
-__all__ = ["MotionFileError", "ValidationConfig", "breadth_first_body_order", "default_kinematics", "validate"]
+__all__ = [
+    "ROOT_HEIGHT_RANGE",
+    "ROOT_HORIZONTAL_LIMIT",
+    "MotionFileError",
+    "ValidationConfig",
+    "breadth_first_body_order",
+    "check_root_range",
+    "default_kinematics",
+    "validate",
+]
+
+ROOT_HORIZONTAL_LIMIT = 1.0e4
+"""Largest accepted ``|x|`` or ``|y|`` of the pelvis [m], world frame. A G1 clip of ten minutes at a run of 3 m/s
+travels 1.8 km, so every recording fits; within 10 km a float32 coordinate still resolves 1 mm (its spacing at 1e4
+is 2^-10 m), so even a clip stored or converted in float32 before re-anchoring keeps its shape. Beyond it a clip
+is a unit or offset error (millimetres taken as metres, a geodetic origin), or would be quantised."""
+ROOT_HEIGHT_RANGE = (-0.5, 3.0)
+"""Accepted pelvis height [m] above the ground plane, (lowest, highest). The G1's pelvis is 0.76 m high standing,
+about 0.1 m lying down, and under 1.5 m at the top of any jump it can make; the margins admit files whose floor is
+off by some decimetres. A clip in centimetres (pelvis at 76) or shifted far up or down is refused."""
 
 
 class MotionFileError(ValueError):
@@ -56,6 +75,10 @@ class ValidationConfig:
     (LAFAN1 fall-and-get-up) peaks at 0.46 rad per frame."""
     joint_limit_margin: float = 0.05
     """Largest accepted excursion [rad] of a joint beyond its MJCF range."""
+    root_horizontal_limit: float = ROOT_HORIZONTAL_LIMIT
+    """Largest accepted ``|x|`` or ``|y|`` [m] of the pelvis (see :data:`ROOT_HORIZONTAL_LIMIT`)."""
+    root_height_range: tuple[float, float] = ROOT_HEIGHT_RANGE
+    """Accepted pelvis height [m], (lowest, highest) (see :data:`ROOT_HEIGHT_RANGE`)."""
     check_fk: bool = True
     """Replay the stored root and joints through the G1's FK and compare with the stored body positions."""
     fk_position_tolerance: float = 0.01
@@ -137,6 +160,22 @@ def _check_finite(clip: MotionClip, fail) -> None:
         bad = ~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1)
         if bad.any():
             fail(f"{key} holds NaN or inf, first at frame {int(np.argmax(bad))}")
+
+
+def check_root_range(root_pos: np.ndarray, config: ValidationConfig, fail) -> None:
+    """Refuse (through ``fail(problem)``) a finite pelvis trajectory [m], shape [T, 3], that leaves the bounds of
+    :attr:`ValidationConfig.root_horizontal_limit` and :attr:`ValidationConfig.root_height_range`."""
+    horizontal = np.abs(root_pos[:, :2])
+    if (horizontal > config.root_horizontal_limit).any():
+        frame, axis = np.argwhere(horizontal > config.root_horizontal_limit)[0]
+        fail(f"root {'xy'[axis]} is {root_pos[frame, axis]:.6g} m at frame {frame}, beyond the horizontal bound of "
+             f"±{config.root_horizontal_limit:g} m (a unit or offset error? move the clip near the origin)")
+    low, high = config.root_height_range
+    height = root_pos[:, 2]
+    if ((height < low) | (height > high)).any():
+        frame = int(np.argmax((height < low) | (height > high)))
+        fail(f"root height is {height[frame]:.6g} m at frame {frame}, outside [{low:g}, {high:g}] m "
+             "(a unit error such as centimetres, or a floor far from z = 0?)")
 
 
 def _check_quaternions(quat: np.ndarray, fps: float, config: ValidationConfig, fail) -> np.ndarray:
@@ -272,8 +311,8 @@ def validate(
         config: The bounds.
 
     Raises:
-        MotionFileError: naming the file and the first problem found: fps, shapes, names, length, NaN/inf, quaternion
-            norm or continuity, joint limits, body positions off FK, or velocities that are not the poses' derivative.
+        MotionFileError: naming the file and the first problem found: fps, shapes, names, length, NaN/inf, root
+            position out of bounds, quaternion norm or continuity, joint limits, body positions off FK, or velocities that are not the poses' derivative.
     """
     where = _where(path, clip)
 
@@ -291,6 +330,9 @@ def validate(
     if clip.frame_count < config.min_frame_count:
         fail(f"{clip.frame_count} frames, shorter than the minimum of {config.min_frame_count}")
     _check_finite(clip, fail)
+    root = robot.BODY_NAMES.index(robot.ROOT_BODY_NAME)
+    check_root_range(np.asarray(clip.body_pos_w, dtype=np.float64)[:, root if body_order is None else body_order[root]],
+                     config, fail)
 
     def joints(a):
         a = np.asarray(a, dtype=np.float64)
