@@ -68,3 +68,12 @@ def amp_clips(amp_cache, kinematics):
     if result.unavailable_reason:
         pytest.skip(result.unavailable_reason)
     return result
+
+
+@pytest.fixture(scope="session")
+def procedural():
+    """``procedural(family, seed)``: the generated clip of :func:`unitracker.motion.generator.generate_clip`, made
+    once per session."""
+    from unitracker.motion.generator import generate_clip
+
+    return functools.lru_cache(maxsize=None)(generate_clip)

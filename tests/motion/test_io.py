@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from unitracker.motion.io import (
     FileFormat,
     detect_format,
     load_clip,
+    load_motion_files,
     resample_clip,
     resample_coordinates,
     save_clip,
@@ -258,3 +260,54 @@ def test_short_csv_is_rejected_before_resampling(clip_factory, kinematics, tmp_p
     path = save_clip(clip_factory(frame_count=7, fps=30.0), tmp_path / "short.csv", file_format=FileFormat.CSV)
     with pytest.raises(MotionFileError, match="short.csv: 7 frames, shorter than the minimum of 10"):
         load_clip(path, kinematics=kinematics)
+
+
+@pytest.mark.parametrize(("fps", "message"), [
+    (np.array("fifty"), r"fps is 'fifty', expected one frame rate in Hz"),
+    (np.array([]), r"fps is \[\], expected one frame rate"),
+    (np.array([50.0, 60.0]), r"fps is \[50.0, 60.0\], expected one frame rate"),
+    (np.array(0.0), "fps is 0, expected a positive frame rate"),
+    (np.array(np.inf), "fps is inf, expected a positive frame rate"),
+    (np.array(1e-4), r"fps is 0.0001 Hz, outside the accepted \[1, 1000\] Hz"),
+])
+def test_npz_fps_that_is_not_a_rate(clip, kinematics, tmp_path, fps, message):
+    path = save_clip(clip, tmp_path / "a.npz")
+    with np.load(path) as npz:
+        arrays = dict(npz)
+    np.savez(tmp_path / "b.npz", **{**arrays, "fps": fps})
+    with pytest.raises(MotionFileError, match=rf"b\.npz: {message}"):
+        load_clip(tmp_path / "b.npz", kinematics=kinematics)
+
+
+def test_npz_fps_repeated_per_frame(clip, kinematics, tmp_path):
+    path = save_clip(clip, tmp_path / "a.npz")
+    with np.load(path) as npz:
+        arrays = dict(npz)
+    np.savez(tmp_path / "b.npz", **{**arrays, "fps": np.full(clip.frame_count, 50)})
+    assert load_clip(tmp_path / "b.npz", kinematics=kinematics).fps == 50.0
+
+
+def test_npz_text_array_refused(clip, kinematics, tmp_path):
+    path = save_clip(clip, tmp_path / "a.npz")
+    with np.load(path) as npz:
+        arrays = dict(npz)
+    np.savez(tmp_path / "b.npz", **{**arrays, "joint_vel": arrays["joint_vel"].astype(str)})
+    with pytest.raises(MotionFileError, match=r"b\.npz: joint_vel has dtype <U\d+, expected real numbers"):
+        load_clip(tmp_path / "b.npz", kinematics=kinematics)
+
+
+def test_npz_damaged_inside_a_member_fails_its_crc(clip, kinematics, tmp_path):
+    data = bytearray(save_clip(clip, tmp_path / "a.npz").read_bytes())
+    at = data.index(b"'shape': (") + len(b"'shape': (")  # the npy header of the first member
+    data[at] = ord("1") if data[at] != ord("1") else ord("2")
+    (tmp_path / "b.npz").write_bytes(bytes(data))
+    with pytest.raises(MotionFileError, match=r"b\.npz: unreadable npz: member '.*' fails its CRC check"):
+        load_clip(tmp_path / "b.npz", kinematics=kinematics)
+
+
+def test_duplicate_clip_names_list_both_files(clip, kinematics, tmp_path):
+    first = save_clip(clip, tmp_path / "a" / "walk.csv", file_format=FileFormat.CSV)
+    second = save_clip(clip, tmp_path / "b" / "walk.csv", file_format=FileFormat.CSV)
+    with pytest.raises(MotionFileError, match=rf"duplicate clip name 'walk': in {re.escape(str(first))} and in "
+                                              rf"{re.escape(str(second))}"):
+        load_motion_files([tmp_path / "a", tmp_path / "b"], csv_fps=50.0, kinematics=kinematics)

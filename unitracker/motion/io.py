@@ -1,6 +1,6 @@
 """Motion file formats: read any supported file into a validated 50 Hz :class:`MotionClip`, write clips atomically.
 
-Formats (detected from the content, not the file name):
+Formats (detected from the content; only a compressed pickle is told by its ``.pkl`` / ``.pickle`` name):
 
 * ``unitracker`` npz: the mjlab/BeyondMimic keys ``fps``, ``joint_pos [T, 29]``, ``joint_vel [T, 29]``,
   ``body_pos_w [T, 30, 3]``, ``body_quat_w [T, 30, 4]`` (**w, x, y, z** in the file), ``body_lin_vel_w``,
@@ -12,8 +12,13 @@ Formats (detected from the content, not the file name):
   with ``joint_names`` and 51 ``body_names`` of holosoma's own G1 model. Bodies are recomputed by FK on our model
   and velocities from the poses, because the stored velocities are corrupted (COM linear velocity, local/world
   mix-up of the angular one).
-* ``csv``: Unitree/LAFAN1-retarget style, one frame per row: root xyz [m], root quat **x, y, z, w**, 29 joints
-  [rad], no header (a non-numeric first row is skipped), 30 Hz unless told otherwise.
+* ``csv`` (:mod:`unitracker.motion.csv_io`): Unitree/LAFAN1-retarget style, one frame per row: root xyz [m], root
+  quat **x, y, z, w**, 29 joints [rad]. Its frame rate comes from its sidecar ``<file>.csv.json`` (``{"fps": 60}``)
+  when it has one, else from the ``csv_fps`` argument (``DatasetConfig.motions_csv_fps``), 30 Hz by default: the
+  sidecar wins.
+* ``pickle`` (:mod:`unitracker.motion.pickle_io`): PHC/GMT style, plain ``pickle`` or ``joblib``, one clip or a
+  dict of them (``root_pos``, ``root_rot`` x, y, z, w, ``dof_pos`` with 23 or 29 joints, ``fps``), read without
+  running any code from the file.
 
 This is the only place where file quaternion order (w, x, y, z) is converted to unitracker's (x, y, z, w). Every
 reader resamples to 50 Hz (lerp of positions and joints, slerp of the root rotation, bodies by FK).
@@ -33,15 +38,28 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.motion.clip import FRAME_FIELDS, MotionClip, quat_continuous
-from unitracker.motion.validate import MotionFileError, ValidationConfig, default_kinematics, validate
+from unitracker.motion.validate import (
+    MotionFileError,
+    ValidationConfig,
+    check_root_range,
+    default_kinematics,
+    validate,
+)
 
 __all__ = [
     "CLIP_FPS",
+    "CSV_DEFAULT_FPS",
+    "FILE_FPS_RANGE",
+    "MOTION_FILE_SUFFIXES",
     "FileFormat",
+    "clip_from_coordinates",
     "detect_format",
+    "file_fps",
     "load_clip",
+    "load_motion_file",
     "load_motion_files",
     "read_clip",
+    "read_clips",
     "resample_clip",
     "resample_coordinates",
     "save_clip",
@@ -54,7 +72,12 @@ CLIP_FPS = 50.0
 """The frame rate of every clip inside unitracker [Hz]: one frame per control step."""
 
 CSV_DEFAULT_FPS = 30.0
-"""Frame rate [Hz] assumed for CSV files (LAFAN1 retargets are 30 Hz)."""
+"""Frame rate [Hz] assumed for CSV files without a sidecar (LAFAN1 retargets are 30 Hz)."""
+
+FILE_FPS_RANGE = (1.0, 1000.0)
+"""Accepted frame rates [Hz] of a motion file, (lowest, highest). Motion capture and retargets run at 24-480 Hz;
+a rate outside this range is a wrong field (a frame period, a frame count), and resampling it to 50 Hz would make
+a clip of millions of frames or of one."""
 
 _HOLOSOMA_FK_TOLERANCE = 0.03
 """Distance [m] within which holosoma's stored bodies must match our FK. Its G1 model's link offsets differ from
@@ -69,6 +92,7 @@ class FileFormat(Enum):
     MJLAB = "mjlab"
     HOLOSOMA = "holosoma"
     CSV = "csv"
+    PICKLE = "pickle"
 
 
 def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
@@ -152,11 +176,19 @@ def _names(value) -> tuple[str, ...]:
 
 
 def _read_npz(data: bytes, origin: str) -> dict[str, np.ndarray]:
+    # Any exception of the zip and npy parsers on these bytes means a damaged file, whatever its type. The CRC check
+    # comes first: numpy stops reading a member where its (possibly damaged) header says, before zipfile would.
     try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            damaged = archive.testzip()
+        if damaged is not None:
+            raise MotionFileError(f"{origin}: unreadable npz: member {damaged!r} fails its CRC check (corrupt file)")
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             return {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
-        raise MotionFileError(f"{origin}: unreadable npz (truncated or corrupt?): {e}") from e
+    except MotionFileError:
+        raise
+    except Exception as e:  # noqa: BLE001
+        raise MotionFileError(f"{origin}: unreadable npz (truncated or corrupt?): {type(e).__name__}: {e}") from e
 
 
 def _npz_format(arrays: dict[str, np.ndarray], origin: str) -> FileFormat:
@@ -172,12 +204,14 @@ def _npz_format(arrays: dict[str, np.ndarray], origin: str) -> FileFormat:
 
 
 def detect_format(path: str | Path) -> FileFormat:
-    """The format of a motion file, from its content."""
+    """The format of a motion file, from its content (and, for compressed pickles, its ``.pkl`` name)."""
+    from unitracker.motion.pickle_io import is_pickle
+
     path = Path(path)
     data = _read_bytes(path)
     if data[:4] == b"PK\x03\x04":
         return _npz_format(_read_npz(data, str(path)), str(path))
-    return FileFormat.CSV
+    return FileFormat.PICKLE if is_pickle(data, str(path)) else FileFormat.CSV
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -187,18 +221,51 @@ def _read_bytes(path: Path) -> bytes:
         raise MotionFileError(f"{path}: cannot read: {e}") from e
 
 
+def file_fps(value, *, origin: str, what: str = "fps") -> float:
+    """A file's frame rate [Hz] from whatever it stores (a number, a 0-d or one-element array).
+
+    Raises:
+        MotionFileError: naming ``origin`` when ``value`` is not one real number within :data:`FILE_FPS_RANGE`
+            (``"fifty"``, ``[]``, ``[50, 60]``, ``True``, NaN, 0, negative).
+    """
+    low, high = FILE_FPS_RANGE
+    array = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    if array.dtype.kind not in "iuf" or array.size != 1:
+        raise MotionFileError(f"{origin}: {what} is {_shown(value)}, expected one frame rate in Hz (a number)")
+    fps = float(array.reshape(-1)[0])
+    if not np.isfinite(fps) or fps <= 0.0:
+        raise MotionFileError(f"{origin}: {what} is {fps:g}, expected a positive frame rate in Hz")
+    if not low <= fps <= high:
+        raise MotionFileError(f"{origin}: {what} is {fps:g} Hz, outside the accepted [{low:g}, {high:g}] Hz")
+    return fps
+
+
+def _shown(value) -> str:
+    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _fps(arrays: dict[str, np.ndarray], origin: str) -> float:
-    fps = np.asarray(arrays["fps"], dtype=np.float64).reshape(-1)
-    if fps.size == 0 or not np.all(fps == fps[0]):
-        raise MotionFileError(f"{origin}: fps holds {fps.tolist()}, expected one frame rate")
-    return float(fps[0])
+    fps = np.asarray(arrays["fps"])
+    if fps.dtype.kind in "iuf" and fps.size > 1 and np.all(fps == fps.reshape(-1)[0]):
+        fps = fps.reshape(-1)[:1]  # one rate repeated per frame
+    return file_fps(fps, origin=origin)
+
+
+def _real_array(value, origin: str, key: str) -> np.ndarray:
+    """``value`` as float64; refuses text, booleans, complex and object arrays, which ``np.asarray`` would parse,
+    cast or truncate without a word."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "iuf":
+        raise MotionFileError(f"{origin}: {key} has dtype {array.dtype}, expected real numbers")
+    return array.astype(np.float64)
 
 
 def _clip_from_arrays(arrays, fmt: FileFormat, origin: str, name: str, **tags) -> MotionClip:
     missing = [k for k in FRAME_FIELDS if k not in arrays]
     if missing:
         raise MotionFileError(f"{origin}: {fmt.value} npz without keys {missing}")
-    values = {k: np.asarray(arrays[k], dtype=np.float64) for k in FRAME_FIELDS}
+    values = {k: _real_array(arrays[k], origin, k) for k in FRAME_FIELDS}
     values["body_quat_w"] = wxyz_to_xyzw(values["body_quat_w"])
     names = {}
     if fmt is FileFormat.UNITRACKER:
@@ -226,7 +293,7 @@ def _check_length(frame_count: int, config: ValidationConfig, origin: str) -> No
 def _holosoma_clip(arrays, origin: str, name: str, kinematics, config: ValidationConfig, **tags) -> MotionClip:
     from unitracker.motion.fk import clip_from_joints
 
-    qpos = np.asarray(arrays["joint_pos"], dtype=np.float64)
+    qpos = _real_array(arrays["joint_pos"], origin, "joint_pos")
     joint_names = _names(arrays["joint_names"])
     if qpos.ndim != 2 or qpos.shape[1] != 7 + len(joint_names):
         raise MotionFileError(f"{origin}: holosoma joint_pos has shape {qpos.shape}, expected [T, 7 + joints]")
@@ -252,7 +319,7 @@ def _holosoma_clip(arrays, origin: str, name: str, kinematics, config: Validatio
     if missing:
         raise MotionFileError(f"{origin}: holosoma body_names lack the G1 bodies {missing[:5]}")
     if "body_pos_w" in arrays:
-        stored = np.asarray(arrays["body_pos_w"], dtype=np.float64)
+        stored = _real_array(arrays["body_pos_w"], origin, "body_pos_w")
         if stored.shape != (qpos.shape[0], len(body_names), 3):
             raise MotionFileError(f"{origin}: holosoma body_pos_w has shape {stored.shape}, expected "
                                   f"{(qpos.shape[0], len(body_names), 3)}")
@@ -266,47 +333,64 @@ def _holosoma_clip(arrays, origin: str, name: str, kinematics, config: Validatio
     return clip
 
 
-def _csv_clip(data: bytes, origin: str, name: str, fps: float, kinematics, config: ValidationConfig,
-              **tags) -> MotionClip:
+def clip_from_coordinates(
+    fps: float,
+    root_pos: np.ndarray,
+    root_quat_xyzw: np.ndarray,
+    joint_pos: np.ndarray,
+    *,
+    origin: str,
+    name: str,
+    source: str,
+    licence: str,
+    kinematics=None,
+    config: ValidationConfig = ValidationConfig(),
+) -> MotionClip:
+    """A validated 50 Hz clip from a file's generalised coordinates: checked, resampled, bodies by FK.
+
+    Args:
+        fps: The file's frame rate [Hz] (from :func:`file_fps`).
+        root_pos: Pelvis positions [m], shape [T, 3], world frame.
+        root_quat_xyzw: Pelvis orientations (x, y, z, w), shape [T, 4], unit within the validation tolerance.
+        joint_pos: Joint positions [rad], shape [T, 29], :data:`unitracker.robot.JOINT_NAMES` order.
+        origin: The file, named in error messages.
+        name: Clip name.
+        source: Source tag.
+        licence: Licence tag.
+        kinematics: A :class:`unitracker.motion.fk.G1Kinematics` (default: a shared one).
+        config: Validation bounds; its ``fps`` applies after resampling.
+
+    Raises:
+        MotionFileError: naming ``origin``: NaN or inf, root out of bounds, non-unit quaternion, too few frames.
+    """
     from unitracker.motion.fk import clip_from_joints
 
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise MotionFileError(f"{origin}: neither an npz nor a text CSV: {e}") from e
-    width = 7 + len(robot.JOINT_NAMES)
-    rows = []
-    for line_no, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        cells = line.split(",")
-        try:
-            values = [float(c) for c in cells]
-        except ValueError:
-            if not rows and line_no == 1:
-                continue  # a header row
-            raise MotionFileError(f"{origin}: line {line_no} is not numeric") from None
-        if len(values) != width:
-            raise MotionFileError(f"{origin}: line {line_no} has {len(values)} columns, expected {width} (root xyz, "
-                                  f"root quat xyzw, {len(robot.JOINT_NAMES)} joints); truncated file?")
-        rows.append(values)
-    if not rows:
-        raise MotionFileError(f"{origin}: no frames")
-    table = np.asarray(rows, dtype=np.float64)
-    if not np.isfinite(table).all():
-        frame = int(np.argmax(~np.isfinite(table).all(axis=1)))
-        raise MotionFileError(f"{origin}: NaN or inf at frame {frame}")
-    quat = table[:, 3:7]
-    norm = np.linalg.norm(quat, axis=-1)
+    def fail(problem: str):
+        raise MotionFileError(f"{origin}: {problem}")
+
+    for key, values in (("root position", root_pos), ("root quaternion", root_quat_xyzw), ("joint angles", joint_pos)):
+        bad = ~np.isfinite(values).all(axis=1)
+        if bad.any():
+            fail(f"{key} holds NaN or inf, first at frame {int(np.argmax(bad))}")
+    # Before FK and resampling: huge values would overflow there rather than be named.
+    check_root_range(root_pos, config, fail)
+    norm = np.linalg.norm(root_quat_xyzw, axis=-1)
     if np.any(np.abs(norm - 1.0) > config.quat_norm_tolerance):
         frame = int(np.argmax(np.abs(norm - 1.0) > config.quat_norm_tolerance))
-        raise MotionFileError(f"{origin}: root quaternion has norm {norm[frame]:.6f} at frame {frame}")
-    _check_length(table.shape[0], config, origin)
-    root_pos, root_quat, joint_pos = resample_coordinates(fps, table[:, :3], quat / norm[:, None], table[:, 7:])
-    return clip_from_joints(name, CLIP_FPS, root_pos, root_quat, joint_pos, kinematics=kinematics, **tags)
+        fail(f"root quaternion has norm {norm[frame]:.6f} at frame {frame}")
+    _check_length(root_pos.shape[0], config, origin)
+    root_pos, root_quat, joint_pos = resample_coordinates(fps, root_pos, root_quat_xyzw / norm[:, None], joint_pos)
+    if root_pos.shape[0] < max(2, config.min_frame_count):
+        fail(f"{root_pos.shape[0]} frames at {CLIP_FPS:g} Hz after resampling from {fps:g} Hz, shorter than the "
+             f"minimum of {max(2, config.min_frame_count)}")
+    kinematics = kinematics or default_kinematics()
+    clip = clip_from_joints(name, CLIP_FPS, root_pos, root_quat, joint_pos, source=source, licence=licence,
+                            kinematics=kinematics)
+    # Bodies come from our FK by construction; the replay would only repeat it.
+    return validate(clip, path=origin, kinematics=kinematics, config=dataclasses.replace(config, check_fk=False))
 
 
-def read_clip(
+def read_clips(
     data: bytes,
     *,
     origin: str,
@@ -316,13 +400,15 @@ def read_clip(
     csv_fps: float = CSV_DEFAULT_FPS,
     kinematics=None,
     config: ValidationConfig = ValidationConfig(),
-) -> MotionClip:
-    """Read a motion file's bytes into a validated clip at 50 Hz.
+) -> list[MotionClip]:
+    """Read a motion file's bytes into validated clips at 50 Hz: one, or those of a multi-clip pickle.
 
     Args:
         data: The file's content.
-        origin: Where the bytes come from (a path, a wheel member), named in error messages.
-        name: Clip name (default: the one a unitracker npz stores, else the stem of ``origin``).
+        origin: Where the bytes come from (a path, a wheel member), named in error messages; its suffix tells a
+            compressed pickle (``.pkl``, ``.pickle``) from a CSV.
+        name: Clip name (default: the one a unitracker npz stores, else the stem of ``origin``; a pickle of several
+            clips names them ``<name>/<key>``).
         source: Source tag (default: the file's own, else ``origin``).
         licence: Licence tag (default: the file's own, else ``unknown``).
         csv_fps: Frame rate [Hz] of a CSV file.
@@ -332,13 +418,17 @@ def read_clip(
     Raises:
         MotionFileError: naming ``origin`` and the problem.
     """
+    from unitracker.motion.csv_io import read_csv_clip
+    from unitracker.motion.pickle_io import is_pickle, read_pickle_clips
+
     kinematics = kinematics or default_kinematics()
     fallback_name = name or Path(origin).stem
     if data[:4] != b"PK\x03\x04":
-        clip = _csv_clip(data, origin, fallback_name, csv_fps, kinematics, config, source=source or origin,
-                         licence=licence or "unknown")
-        # Bodies come from our FK by construction; the replay would only repeat it.
-        return validate(clip, path=origin, kinematics=kinematics, config=dataclasses.replace(config, check_fk=False))
+        if is_pickle(data, origin):
+            return read_pickle_clips(data, origin=origin, name=fallback_name, source=source or origin,
+                                     licence=licence or "unknown", kinematics=kinematics, config=config)
+        return [read_csv_clip(data, origin=origin, name=fallback_name, fps=csv_fps, source=source or origin,
+                              licence=licence or "unknown", kinematics=kinematics, config=config)]
     arrays = _read_npz(data, origin)
     fmt = _npz_format(arrays, origin)
     tags = {"source": source or _text(arrays.get("source"), origin),
@@ -356,11 +446,26 @@ def read_clip(
         clip = validate(_clip_from_arrays(arrays, fmt, origin, name, **tags), path=origin, kinematics=kinematics,
                         config=dataclasses.replace(config, fps=None, check_fk=check_fk))
     if abs(clip.fps - CLIP_FPS) > 1e-9:
+        if round((clip.frame_count - 1) / clip.fps * CLIP_FPS) + 1 < max(2, config.min_frame_count):
+            raise MotionFileError(f"{origin}: {clip.frame_count} frames at {clip.fps:g} Hz make fewer than "
+                                  f"{max(2, config.min_frame_count)} at {CLIP_FPS:g} Hz")
         clip = resample_clip(clip, CLIP_FPS, kinematics=kinematics)
-    return validate(clip, path=origin, kinematics=kinematics, config=dataclasses.replace(config, check_fk=False))
+    return [validate(clip, path=origin, kinematics=kinematics, config=dataclasses.replace(config, check_fk=False))]
 
 
-def load_clip(
+def read_clip(data: bytes, *, origin: str, **options) -> MotionClip:
+    """The one clip of a motion file's bytes: :func:`read_clips` with the same arguments.
+
+    Raises:
+        MotionFileError: naming ``origin``, also when the file holds several clips.
+    """
+    clips = read_clips(data, origin=origin, **options)
+    if len(clips) != 1:
+        raise MotionFileError(f"{origin}: holds {len(clips)} clips, expected one (load_motion_file reads them all)")
+    return clips[0]
+
+
+def load_motion_file(
     path: str | Path,
     *,
     name: str | None = None,
@@ -369,47 +474,77 @@ def load_clip(
     csv_fps: float = CSV_DEFAULT_FPS,
     kinematics=None,
     config: ValidationConfig = ValidationConfig(),
-) -> MotionClip:
-    """Read a motion file of any supported format (see the module docstring) into a validated 50 Hz clip.
+) -> list[MotionClip]:
+    """The validated 50 Hz clips of a motion file of any supported format (see the module docstring).
 
-    The clip's name is ``name``, else the one stored in a unitracker npz, else the file stem.
+    A CSV's frame rate is its sidecar's (:func:`unitracker.motion.csv_io.csv_sidecar_path`) when it has one, else
+    ``csv_fps``: the sidecar wins.
 
     Raises:
         MotionFileError: naming the file and the problem (unreadable or truncated file, wrong layout, bad values).
     """
+    from unitracker.motion.csv_io import read_csv_sidecar
+    from unitracker.motion.pickle_io import is_pickle
+
     path = Path(path)
-    return read_clip(_read_bytes(path), origin=str(path), name=name, source=source, licence=licence,
-                     csv_fps=csv_fps, kinematics=kinematics, config=config)
+    data = _read_bytes(path)
+    if data[:4] != b"PK\x03\x04" and not is_pickle(data, str(path)):
+        csv_fps = read_csv_sidecar(path) or csv_fps
+    return read_clips(data, origin=str(path), name=name, source=source, licence=licence, csv_fps=csv_fps,
+                      kinematics=kinematics, config=config)
 
 
-MOTION_FILE_SUFFIXES = (".npz", ".csv")
+def load_clip(path: str | Path, **options) -> MotionClip:
+    """The one clip of a motion file: :func:`load_motion_file` with the same arguments.
+
+    The clip's name is ``name``, else the one stored in a unitracker npz, else the file stem.
+
+    Raises:
+        MotionFileError: naming the file and the problem, also when it holds several clips.
+    """
+    clips = load_motion_file(path, **options)
+    if len(clips) != 1:
+        raise MotionFileError(f"{path}: holds {len(clips)} clips, expected one (load_motion_file reads them all)")
+    return clips[0]
+
+
+MOTION_FILE_SUFFIXES = (".npz", ".csv", ".pkl", ".pickle")
 """What :func:`load_motion_files` looks for in a directory."""
 
 
 def load_motion_files(paths, *, csv_fps: float = CSV_DEFAULT_FPS, kinematics=None) -> list[MotionClip]:
-    """The clips of motion files, and of every ``.npz`` and ``.csv`` file below directories, in path order.
+    """The clips of motion files, and of every motion file (:data:`MOTION_FILE_SUFFIXES`) below directories, in
+    path order.
 
     Args:
         paths: Files and directories (searched recursively).
-        csv_fps: Frame rate [Hz] of the CSV files.
+        csv_fps: Frame rate [Hz] of the CSV files without a sidecar (a sidecar wins for its file).
         kinematics: A :class:`unitracker.motion.fk.G1Kinematics` (default: a shared one).
 
     Raises:
-        MotionFileError: for a path that does not exist, a directory without motion files, or the first file that
-            cannot be read (its error names it).
+        MotionFileError: for a path that does not exist, a directory without motion files, the first file that
+            cannot be read (its error names it), or two clips of one name (naming both files).
     """
     files = []
     for path in map(Path, paths):
         if path.is_dir():
             found = sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in MOTION_FILE_SUFFIXES)
             if not found:
-                raise MotionFileError(f"{path}: a directory without {' or '.join(MOTION_FILE_SUFFIXES)} motion files")
+                raise MotionFileError(f"{path}: a directory without {', '.join(MOTION_FILE_SUFFIXES)} motion files")
             files += found
         elif path.is_file():
             files.append(path)
         else:
             raise MotionFileError(f"{path}: no such motion file or directory")
-    return [load_clip(p, csv_fps=csv_fps, kinematics=kinematics) for p in files]
+    clips, file_of = [], {}
+    for file in files:
+        for clip in load_motion_file(file, csv_fps=csv_fps, kinematics=kinematics):
+            if clip.name in file_of:
+                raise MotionFileError(f"duplicate clip name {clip.name!r}: in {file_of[clip.name]} and in {file} "
+                                      "(rename one of the files)")
+            file_of[clip.name] = file
+            clips.append(clip)
+    return clips
 
 
 def write_atomic(path: str | Path, write) -> None:
