@@ -312,7 +312,8 @@ def validate(
 
     Raises:
         MotionFileError: naming the file and the first problem found: fps, shapes, names, length, NaN/inf, root
-            position out of bounds, quaternion norm or continuity, joint limits, body positions off FK, or velocities that are not the poses' derivative.
+            position out of bounds, quaternion norm or continuity, joint limits, body positions off FK, or velocities
+            that are not the poses' derivative.
     """
     where = _where(path, clip)
 
