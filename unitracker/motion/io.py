@@ -266,6 +266,9 @@ def _clip_from_arrays(arrays, fmt: FileFormat, origin: str, name: str, **tags) -
     if missing:
         raise MotionFileError(f"{origin}: {fmt.value} npz without keys {missing}")
     values = {k: _real_array(arrays[k], origin, k) for k in FRAME_FIELDS}
+    if values["body_quat_w"].ndim != 3 or values["body_quat_w"].shape[-1] != 4:
+        raise MotionFileError(f"{origin}: body_quat_w has shape {values['body_quat_w'].shape}, expected "
+                              "[frame_count, body_count, 4] (w, x, y, z)")
     values["body_quat_w"] = wxyz_to_xyzw(values["body_quat_w"])
     names = {}
     if fmt is FileFormat.UNITRACKER:
@@ -374,7 +377,8 @@ def clip_from_coordinates(
             fail(f"{key} holds NaN or inf, first at frame {int(np.argmax(bad))}")
     # Before FK and resampling: huge values would overflow there rather than be named.
     check_root_range(root_pos, config, fail)
-    norm = np.linalg.norm(root_quat_xyzw, axis=-1)
+    with np.errstate(over="ignore"):  # a huge component is reported as a norm of inf
+        norm = np.linalg.norm(root_quat_xyzw, axis=-1)
     if np.any(np.abs(norm - 1.0) > config.quat_norm_tolerance):
         frame = int(np.argmax(np.abs(norm - 1.0) > config.quat_norm_tolerance))
         fail(f"root quaternion has norm {norm[frame]:.6f} at frame {frame}")

@@ -180,7 +180,8 @@ def check_root_range(root_pos: np.ndarray, config: ValidationConfig, fail) -> No
 
 def _check_quaternions(quat: np.ndarray, fps: float, config: ValidationConfig, fail) -> np.ndarray:
     """Unit norm and continuity; returns the quaternions renormalised and made sign-continuous."""
-    norm = np.linalg.norm(quat, axis=-1)
+    with np.errstate(over="ignore"):  # a huge component is reported as a norm of inf
+        norm = np.linalg.norm(quat, axis=-1)
     off = np.abs(norm - 1.0) > config.quat_norm_tolerance
     if off.any():
         frame, body = np.argwhere(off)[0]
@@ -216,7 +217,10 @@ _VELOCITY_MATCH = 0.05
 
 
 def _relative_rms(stored: np.ndarray, expected: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((stored - expected) ** 2)) / max(np.sqrt(np.mean(expected**2)), _VELOCITY_FLOOR))
+    """RMS of ``stored - expected`` over that of ``expected``; ``inf`` where the squares overflow (a value of 1e200)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        rms = np.sqrt(np.mean((stored - expected) ** 2)) / max(np.sqrt(np.mean(expected**2)), _VELOCITY_FLOOR)
+    return float(rms) if np.isfinite(rms) else np.inf
 
 
 def _check_velocities(clip: MotionClip, kinematics, tolerance: float, fail) -> None:
@@ -242,6 +246,9 @@ def _check_velocities(clip: MotionClip, kinematics, tolerance: float, fail) -> N
         error = _relative_rms(stored, derived)
         if error <= _VELOCITY_MATCH:
             continue
+        if not np.isfinite(error):
+            fail(f"{key} reaches {np.max(np.abs(stored)):.3g}, orders of magnitude beyond the derivative of the stored "
+                 "poses")
         conventions = conventions()
         scale = float(np.sum(stored * derived) / max(np.sum(derived**2), 1e-12))
         if abs(scale) > 0.1 and abs(scale - 1.0) > 0.1:
@@ -270,7 +277,8 @@ def _fk_error(kinematics, clip: MotionClip, frames: np.ndarray, joint_order=None
     if body_order is not None:
         body_pos = body_pos[:, body_order]
     fk_pos, _ = kinematics.body_poses(body_pos[:, 0], clip.body_quat_w[frames, 0], joint_pos)
-    return np.linalg.norm(fk_pos - body_pos, axis=-1)
+    with np.errstate(over="ignore"):  # a stored position of 1e200 m is an infinite distance
+        return np.linalg.norm(fk_pos - body_pos, axis=-1)
 
 
 def _fk_diagnosis(kinematics, clip: MotionClip, tolerance: float) -> str:
