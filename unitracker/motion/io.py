@@ -534,7 +534,7 @@ def load_motion_files(paths, *, csv_fps: float = CSV_DEFAULT_FPS, kinematics=Non
         if path.is_dir():
             found = sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in MOTION_FILE_SUFFIXES)
             if not found:
-                raise MotionFileError(f"{path}: a directory without {', '.join(MOTION_FILE_SUFFIXES)} motion files")
+                raise MotionFileError(f"{path}: a directory without motion files ({', '.join(MOTION_FILE_SUFFIXES)})")
             files += found
         elif path.is_file():
             files.append(path)
