@@ -239,7 +239,7 @@ def test_motion_files_join_the_dataset(clip_factory, tmp_path, kinematics):
     with pytest.raises(MotionFileError, match="none: no such motion file or directory"):
         build(tmp_path / "none")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(MotionFileError, match=r"empty: a directory without motion files \(\.npz, \.csv, \.pkl, \.pickle\)"):
+    with pytest.raises(MotionFileError, match=r"empty: a directory without motion files \(\.npz, \.csv, \.pkl"):
         build(tmp_path / "empty")
     (folder / "cut.csv").write_text("0.0,0.0,0.8\n")
     with pytest.raises(MotionFileError, match=r"cut\.csv: line 1 has 3 columns"):

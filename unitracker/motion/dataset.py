@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from unitracker.motion.augment import derivative_base
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.filter import FilterConfig, FilterReport, filter_clips
 from unitracker.motion.io import CSV_DEFAULT_FPS, load_motion_files
-from unitracker.motion.mirror import MIRROR_SUFFIX
 
 __all__ = [
     "Dataset",
@@ -121,10 +121,10 @@ def clip_digest(clip: MotionClip) -> str:
 
 
 def _family_group(clip: MotionClip) -> tuple[str, str]:
-    source = clip.source.removesuffix(MIRROR_SUFFIX)
+    source = derivative_base(clip.source)
     if match := _PROCEDURAL_SOURCE.fullmatch(source):
         return f"proc/{match['family']}", f"proc/{match['family']}/{int(match['seed']):03d}"
-    base = clip.name.removesuffix(MIRROR_SUFFIX)
+    base = derivative_base(clip.name)
     if source.startswith(_REAL_FAMILY + "==") or base.startswith("amp/"):
         return _REAL_FAMILY, base if base.startswith("amp/") else "amp/" + base
     return "other", base
