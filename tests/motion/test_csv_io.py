@@ -101,8 +101,9 @@ def test_cut_inside_the_last_number_is_refused(clip, kinematics, tmp_path):
     path.write_text(text[:-3])
     with pytest.raises(MotionFileError, match=r"x\.csv: the last line has no line break: truncated file\?"):
         load_clip(path, csv_fps=50.0, kinematics=kinematics)
-    path.write_text(text[:-1] + "\r\n")  # another line ending is fine
-    assert load_clip(path, csv_fps=50.0, kinematics=kinematics).frame_count == clip.frame_count
+    for complete in (text[:-1] + "\r\n", text + "  \n\t", "\ufeff" + text):  # CRLF, trailing blanks, a BOM
+        path.write_text(complete, newline="")
+        assert load_clip(path, csv_fps=50.0, kinematics=kinematics).frame_count == clip.frame_count
 
 
 def test_damaged_first_row_is_not_a_header(clip, kinematics, tmp_path):

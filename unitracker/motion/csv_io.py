@@ -84,7 +84,7 @@ def _csv_table(text: str, origin: str) -> np.ndarray:
         rows.append([float(c) for c in cells])
     if not rows:
         raise MotionFileError(f"{origin}: no frames")
-    if not text.endswith(("\n", "\r")):
+    if not text.rstrip(" \t").endswith(("\n", "\r")):
         # A cut inside the last number would leave a row of full width and a wrong value.
         raise MotionFileError(f"{origin}: the last line has no line break: truncated file? (end a complete file "
                               "with a newline)")
@@ -110,7 +110,7 @@ def read_csv_clip(data: bytes, *, origin: str, name: str, fps: float, source: st
         MotionFileError: naming ``origin`` and the line or value at fault.
     """
     try:
-        text = data.decode("utf-8")
+        text = data.decode("utf-8-sig")  # a byte-order mark, as spreadsheet programs write, is not a cell
     except UnicodeDecodeError as e:
         raise MotionFileError(f"{origin}: neither an npz nor a text CSV: {e}") from e
     table = _csv_table(text, origin)
