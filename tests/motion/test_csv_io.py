@@ -70,6 +70,7 @@ def test_dataset_flag_and_sidecar(clip_factory, tmp_path):
     ('{"fps": true}', "fps is True, expected one frame rate"),
     ('{"fps": null}', "fps is None, expected one frame rate"),
     ('{"fps": [50]}', None),
+    ('{"fps": [[50], [50, 60]]}', r"fps is \[\[50\], \[50, 60\]\], expected one frame rate"),
     ('{"fps": 1e-6}', r"fps is 1e-06 Hz, outside the accepted \[1, 1000\] Hz"),
     ('{"rate": 60}', r"sidecar of x\.csv without an \"fps\" key"),
     ('{"fps": 60, "fsp": 1}', r"unknown keys \['fsp'\] in the sidecar of x\.csv"),

@@ -20,8 +20,8 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.motion.clip import MotionClip
-from unitracker.motion.io import clip_from_coordinates, file_fps
-from unitracker.motion.validate import MotionFileError, ValidationConfig
+from unitracker.motion.io import clip_from_coordinates
+from unitracker.motion.validate import MotionFileError, ValidationConfig, file_fps
 
 __all__ = ["CSV_SIDECAR_SUFFIX", "csv_sidecar_path", "read_csv_clip", "read_csv_sidecar"]
 
@@ -43,7 +43,7 @@ def read_csv_sidecar(path: Path) -> float | None:
 
     Raises:
         MotionFileError: naming the sidecar, when it is not JSON, lacks ``fps``, has other keys, or its ``fps`` is
-            not a frame rate (:func:`unitracker.motion.io.file_fps`).
+            not a frame rate (:func:`unitracker.motion.validate.file_fps`).
     """
     sidecar = csv_sidecar_path(path)
     if not sidecar.is_file():

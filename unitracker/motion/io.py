@@ -43,18 +43,17 @@ from unitracker.motion.validate import (
     ValidationConfig,
     check_root_range,
     default_kinematics,
+    file_fps,
     validate,
 )
 
 __all__ = [
     "CLIP_FPS",
     "CSV_DEFAULT_FPS",
-    "FILE_FPS_RANGE",
     "MOTION_FILE_SUFFIXES",
     "FileFormat",
     "clip_from_coordinates",
     "detect_format",
-    "file_fps",
     "load_clip",
     "load_motion_file",
     "load_motion_files",
@@ -73,11 +72,6 @@ CLIP_FPS = 50.0
 
 CSV_DEFAULT_FPS = 30.0
 """Frame rate [Hz] assumed for CSV files without a sidecar (LAFAN1 retargets are 30 Hz)."""
-
-FILE_FPS_RANGE = (1.0, 1000.0)
-"""Accepted frame rates [Hz] of a motion file, (lowest, highest). Motion capture and retargets run at 24-480 Hz;
-a rate outside this range is a wrong field (a frame period, a frame count), and resampling it to 50 Hz would make
-a clip of millions of frames or of one."""
 
 _HOLOSOMA_FK_TOLERANCE = 0.03
 """Distance [m] within which holosoma's stored bodies must match our FK. Its G1 model's link offsets differ from
@@ -221,30 +215,6 @@ def _read_bytes(path: Path) -> bytes:
         raise MotionFileError(f"{path}: cannot read: {e}") from e
 
 
-def file_fps(value, *, origin: str, what: str = "fps") -> float:
-    """A file's frame rate [Hz] from whatever it stores (a number, a 0-d or one-element array).
-
-    Raises:
-        MotionFileError: naming ``origin`` when ``value`` is not one real number within :data:`FILE_FPS_RANGE`
-            (``"fifty"``, ``[]``, ``[50, 60]``, ``True``, NaN, 0, negative).
-    """
-    low, high = FILE_FPS_RANGE
-    array = np.asarray(value) if not isinstance(value, np.ndarray) else value
-    if array.dtype.kind not in "iuf" or array.size != 1:
-        raise MotionFileError(f"{origin}: {what} is {_shown(value)}, expected one frame rate in Hz (a number)")
-    fps = float(array.reshape(-1)[0])
-    if not np.isfinite(fps) or fps <= 0.0:
-        raise MotionFileError(f"{origin}: {what} is {fps:g}, expected a positive frame rate in Hz")
-    if not low <= fps <= high:
-        raise MotionFileError(f"{origin}: {what} is {fps:g} Hz, outside the accepted [{low:g}, {high:g}] Hz")
-    return fps
-
-
-def _shown(value) -> str:
-    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 def _fps(arrays: dict[str, np.ndarray], origin: str) -> float:
     fps = np.asarray(arrays["fps"])
     if fps.dtype.kind in "iuf" and fps.size > 1 and np.all(fps == fps.reshape(-1)[0]):
@@ -352,7 +322,7 @@ def clip_from_coordinates(
     """A validated 50 Hz clip from a file's generalised coordinates: checked, resampled, bodies by FK.
 
     Args:
-        fps: The file's frame rate [Hz] (from :func:`file_fps`).
+        fps: The file's frame rate [Hz] (from :func:`unitracker.motion.validate.file_fps`).
         root_pos: Pelvis positions [m], shape [T, 3], world frame.
         root_quat_xyzw: Pelvis orientations (x, y, z, w), shape [T, 4], unit within the validation tolerance.
         joint_pos: Joint positions [rad], shape [T, 29], :data:`unitracker.robot.JOINT_NAMES` order.
@@ -371,6 +341,11 @@ def clip_from_coordinates(
     def fail(problem: str):
         raise MotionFileError(f"{origin}: {problem}")
 
+    frame_count = np.shape(root_pos)[0] if np.ndim(root_pos) else 0
+    for key, values, width in (("root position", root_pos, 3), ("root quaternion", root_quat_xyzw, 4),
+                               ("joint angles", joint_pos, len(robot.JOINT_NAMES))):
+        if np.shape(values) != (frame_count, width):
+            fail(f"{key} has shape {np.shape(values)}, expected ({frame_count}, {width})")
     for key, values in (("root position", root_pos), ("root quaternion", root_quat_xyzw), ("joint angles", joint_pos)):
         bad = ~np.isfinite(values).all(axis=1)
         if bad.any():
@@ -450,7 +425,7 @@ def read_clips(
         clip = validate(_clip_from_arrays(arrays, fmt, origin, name, **tags), path=origin, kinematics=kinematics,
                         config=dataclasses.replace(config, fps=None, check_fk=check_fk))
     if abs(clip.fps - CLIP_FPS) > 1e-9:
-        if round((clip.frame_count - 1) / clip.fps * CLIP_FPS) + 1 < max(2, config.min_frame_count):
+        if int(np.floor((clip.frame_count - 1) / clip.fps * CLIP_FPS + 1e-6)) + 1 < max(2, config.min_frame_count):
             raise MotionFileError(f"{origin}: {clip.frame_count} frames at {clip.fps:g} Hz make fewer than "
                                   f"{max(2, config.min_frame_count)} at {CLIP_FPS:g} Hz")
         clip = resample_clip(clip, CLIP_FPS, kinematics=kinematics)

@@ -34,8 +34,8 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.motion.clip import MotionClip
-from unitracker.motion.io import clip_from_coordinates, file_fps
-from unitracker.motion.validate import MotionFileError, ValidationConfig
+from unitracker.motion.io import clip_from_coordinates
+from unitracker.motion.validate import MotionFileError, ValidationConfig, file_fps
 
 __all__ = ["MAX_UNCOMPRESSED_BYTES", "PICKLE_SUFFIXES", "is_pickle", "load_pickle", "read_pickle_clips"]
 

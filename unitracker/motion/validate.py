@@ -31,6 +31,7 @@ from unitracker.motion.clip import (
 )
 
 __all__ = [
+    "FILE_FPS_RANGE",
     "ROOT_HEIGHT_RANGE",
     "ROOT_HORIZONTAL_LIMIT",
     "MotionFileError",
@@ -38,8 +39,14 @@ __all__ = [
     "breadth_first_body_order",
     "check_root_range",
     "default_kinematics",
+    "file_fps",
     "validate",
 ]
+
+FILE_FPS_RANGE = (1.0, 1000.0)
+"""Accepted frame rates [Hz] of a motion file, (lowest, highest). Motion capture and retargets run at 24-480 Hz;
+a rate outside this range is a wrong field (a frame period, a frame count), and resampling it to 50 Hz would make
+a clip of millions of frames or of one."""
 
 ROOT_HORIZONTAL_LIMIT = 1.0e4
 """Largest accepted ``|x|`` or ``|y|`` of the pelvis [m], world frame. A G1 clip of ten minutes at a run of 3 m/s
@@ -109,6 +116,33 @@ def breadth_first_body_order(kinematics) -> tuple[str, ...]:
         order.extend(frontier)
         frontier = [c for b in frontier for c in range(1, model.nbody) if parent[c] == b and c != b]
     return tuple(robot.BODY_NAMES[b - 1] for b in order)
+
+
+def file_fps(value, *, origin: str, what: str = "fps") -> float:
+    """A file's frame rate [Hz] from whatever it stores (a number, a 0-d or one-element array).
+
+    Raises:
+        MotionFileError: naming ``origin`` when ``value`` is not one real number within :data:`FILE_FPS_RANGE`
+            (``"fifty"``, ``[]``, ``[50, 60]``, ``True``, NaN, 0, negative).
+    """
+    low, high = FILE_FPS_RANGE
+    try:
+        array = np.asarray(value)
+    except ValueError:  # a ragged list
+        array = np.empty(0)
+    if array.dtype.kind not in "iuf" or array.size != 1:
+        raise MotionFileError(f"{origin}: {what} is {_shown(value)}, expected one frame rate in Hz (a number)")
+    fps = float(array.reshape(-1)[0])
+    if not np.isfinite(fps) or fps <= 0.0:
+        raise MotionFileError(f"{origin}: {what} is {fps:g}, expected a positive frame rate in Hz")
+    if not low <= fps <= high:
+        raise MotionFileError(f"{origin}: {what} is {fps:g} Hz, outside the accepted [{low:g}, {high:g}] Hz")
+    return fps
+
+
+def _shown(value) -> str:
+    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _where(path: str | Path | None, clip: MotionClip) -> str:
