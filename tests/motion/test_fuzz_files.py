@@ -299,3 +299,31 @@ def test_clip_shifted_by_1e9_m_is_refused(clip, kinematics, tmp_path, offset):
     outcome = _outcome(tmp_path / "far.npz", kinematics)
     assert isinstance(outcome, ValueError) and "far.npz: root x is" in str(outcome), outcome
     assert "beyond the horizontal bound of ±10000 m" in str(outcome)
+
+
+def test_fuzz_pickle(clip, kinematics, tmp_path):
+    """Truncated and bit-flipped pickles, plain and zlib-compressed: a clip or a ValueError naming the file. (A
+    pickle has no checksum, so a flip inside a float is a different motion, not a detectable corruption; the zlib
+    stream's Adler-32 catches every flip of the compressed file.)"""
+    import pickle
+    import zlib
+
+    record = {"root_pos": clip.root_pos_w, "root_rot": clip.root_quat_w, "dof_pos": clip.joint_pos, "fps": 50}
+    plain = pickle.dumps(record, protocol=4)
+    rng = np.random.default_rng(_SEED + 2)
+    problems, accepted = [], 0
+    for case in range(100):
+        compressed = bool(rng.integers(2))
+        data = zlib.compress(plain) if compressed else plain
+        data = data[:int(rng.integers(len(data)))] if rng.integers(2) else _flip_bytes(rng, data)
+        target = tmp_path / f"case{case:03d}.pkl"
+        target.write_bytes(data)
+        outcome = _outcome(target, kinematics)
+        accepted += not isinstance(outcome, BaseException)
+        if compressed and not isinstance(outcome, BaseException):
+            problems.append(f"case {case}: a damaged zlib stream was read")
+        problem = _judge(f"case {case}", target, outcome, None, None) if isinstance(outcome, BaseException) else None
+        if problem:
+            problems.append(problem)
+    assert not problems, "\n".join(problems[:20])
+    assert 0 < accepted < 100
