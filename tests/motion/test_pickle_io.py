@@ -185,3 +185,22 @@ def test_error_in_a_dict_of_clips_names_the_key(procedural, kinematics, tmp_path
     path.write_bytes(pickle.dumps({"ok": good, "bad": {**good, "fps": "fifty"}}))
     with pytest.raises(MotionFileError, match=rf"^{re.escape(str(path))}:bad: fps is 'fifty'"):
         load_motion_file(path, kinematics=kinematics)
+
+
+class _Bomb:
+    """Unpickles as ``bytearray(10**11)``: 100 GB of zeros, allowed names put to a hostile use."""
+
+    def __reduce__(self):
+        return (bytearray, (10**11,))
+
+
+@pytest.mark.parametrize("protocol", range(pickle.HIGHEST_PROTOCOL + 1))
+def test_every_protocol_and_its_containers(protocol):
+    obj = {"a": np.arange(6.0).reshape(2, 3), "o": np.array(["x", 1], dtype=object), "s": {1, 2},
+           "f": frozenset({3}), "b": bytearray(b"xy"), "y": b"\x00\xff", "n": np.float32(3.0), "t": (1, "z")}
+    loaded = load_pickle(pickle.dumps(obj, protocol=protocol), origin="x.pkl")
+    np.testing.assert_array_equal(loaded["a"], obj["a"])
+    assert list(loaded["o"]) == ["x", 1] and loaded["n"] == np.float32(3.0) and loaded["n"].dtype == np.float32
+    assert {k: loaded[k] for k in "sfbyt"} == {k: obj[k] for k in "sfbyt"}
+    with pytest.raises(MotionFileError, match=r"bomb\.pkl: unreadable pickle .*bytearray of a int"):
+        load_pickle(pickle.dumps(_Bomb(), protocol=protocol), origin="bomb.pkl")

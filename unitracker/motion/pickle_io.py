@@ -105,16 +105,31 @@ def _encode_latin1(text: str, encoding: str = "latin1") -> bytes:
     return text.encode("latin1")
 
 
+def _bytearray(data=b"", encoding: str | None = None) -> bytearray:
+    """``bytearray`` of bytes or text, as pickles store one; not of a size (``bytearray(10**11)`` fills 100 GB)."""
+    if not isinstance(data, (bytes, str)):
+        raise pickle.UnpicklingError(f"bytearray of a {type(data).__name__} is not how pickle stores one")
+    return bytearray(data, encoding) if isinstance(data, str) else bytearray(data)
+
+
 def _allowed_globals() -> dict[tuple[str, str], object]:
     """What the file may name: numpy's reconstructors, taken from numpy's own pickles (their module moved from
     ``numpy.core`` to ``numpy._core`` in numpy 2, and files of either kind exist)."""
-    reconstruct = np.ndarray.__reduce__(np.zeros(1))[0]
+    numpy_reconstruct = np.ndarray.__reduce__(np.zeros(1))[0]
+
+    def reconstruct(subtype, shape, typecode):
+        # numpy writes an empty placeholder (shape (0,)) that __setstate__ fills; a huge one would be allocated.
+        if int(np.prod(shape, dtype=np.int64)) * max(np.dtype(typecode).itemsize, 1) > MAX_UNCOMPRESSED_BYTES:
+            raise pickle.UnpicklingError(f"array placeholder of shape {shape}")
+        return numpy_reconstruct(subtype, shape, typecode)
+
     scalar = np.float64(0.0).__reduce__()[0]
     frombuffer = np.zeros(1).__reduce_ex__(5)[0]
     allowed = {("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype,
                ("_codecs", "encode"): _encode_latin1, ("collections", "OrderedDict"): collections.OrderedDict,
-               ("builtins", "set"): set, ("builtins", "frozenset"): frozenset, ("builtins", "bytearray"): bytearray,
                ("joblib.numpy_pickle", "NumpyArrayWrapper"): _JoblibArrayHeader}
+    for builtins in ("builtins", "__builtin__"):  # protocols 0-2 write Python 2's module name
+        allowed |= {(builtins, "set"): set, (builtins, "frozenset"): frozenset, (builtins, "bytearray"): _bytearray}
     for package in ("numpy.core", "numpy._core"):
         allowed |= {(f"{package}.multiarray", "_reconstruct"): reconstruct,
                     (f"{package}.multiarray", "scalar"): scalar, (f"{package}.numeric", "_frombuffer"): frombuffer}
