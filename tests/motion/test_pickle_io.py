@@ -194,6 +194,13 @@ class _Bomb:
         return (bytearray, (10**11,))
 
 
+class _ArrayBomb:
+    """Unpickles as ``numpy.ndarray((10**10,), object)``: 80 GB of references, filled in."""
+
+    def __reduce__(self):
+        return (np.ndarray, ((10**10,), np.dtype(object)))
+
+
 @pytest.mark.parametrize("protocol", range(pickle.HIGHEST_PROTOCOL + 1))
 def test_every_protocol_and_its_containers(protocol):
     obj = {"a": np.arange(6.0).reshape(2, 3), "o": np.array(["x", 1], dtype=object), "s": {1, 2},
@@ -204,3 +211,5 @@ def test_every_protocol_and_its_containers(protocol):
     assert {k: loaded[k] for k in "sfbyt"} == {k: obj[k] for k in "sfbyt"}
     with pytest.raises(MotionFileError, match=r"bomb\.pkl: unreadable pickle .*bytearray of a int"):
         load_pickle(pickle.dumps(_Bomb(), protocol=protocol), origin="bomb.pkl")
+    with pytest.raises(MotionFileError, match=r"bomb\.pkl: unreadable pickle .*numpy\.ndarray called directly"):
+        load_pickle(pickle.dumps(_ArrayBomb(), protocol=protocol), origin="bomb.pkl")

@@ -164,6 +164,28 @@ class _RestrictedUnpickler(pickle._Unpickler):
 
     dispatch[pickle.BUILD[0]] = _load_build
 
+    def _refuse_array_constructor(self, depth: int):
+        # numpy pickles an array through _reconstruct or _frombuffer and joblib names ndarray only as a value;
+        # calling ndarray itself would allocate whatever shape the file says.
+        if len(self.stack) >= depth and self.stack[-depth] is np.ndarray:
+            raise pickle.UnpicklingError("numpy.ndarray called directly, which no numpy or joblib pickle does")
+
+    def _load_reduce(self):
+        self._refuse_array_constructor(2)
+        pickle._Unpickler.load_reduce(self)
+
+    def _load_newobj(self):
+        self._refuse_array_constructor(2)
+        pickle._Unpickler.load_newobj(self)
+
+    def _load_newobj_ex(self):
+        self._refuse_array_constructor(3)
+        pickle._Unpickler.load_newobj_ex(self)
+
+    dispatch[pickle.REDUCE[0]] = _load_reduce
+    dispatch[pickle.NEWOBJ[0]] = _load_newobj
+    dispatch[pickle.NEWOBJ_EX[0]] = _load_newobj_ex
+
     def _joblib_array(self, state) -> np.ndarray:
         """The array whose bytes joblib wrote right after its header (and after an alignment padding, whose
         length is its first byte, since joblib 1.2)."""
