@@ -30,7 +30,33 @@ from unitracker.motion.clip import (
     quat_rotate,
 )
 
-__all__ = ["MotionFileError", "ValidationConfig", "breadth_first_body_order", "default_kinematics", "validate"]
+__all__ = [
+    "FILE_FPS_RANGE",
+    "ROOT_HEIGHT_RANGE",
+    "ROOT_HORIZONTAL_LIMIT",
+    "MotionFileError",
+    "ValidationConfig",
+    "breadth_first_body_order",
+    "check_root_range",
+    "default_kinematics",
+    "file_fps",
+    "validate",
+]
+
+FILE_FPS_RANGE = (1.0, 1000.0)
+"""Accepted frame rates [Hz] of a motion file, (lowest, highest). Motion capture and retargets run at 24-480 Hz;
+a rate outside this range is a wrong field (a frame period, a frame count), and resampling it to 50 Hz would make
+a clip of millions of frames or of one."""
+
+ROOT_HORIZONTAL_LIMIT = 1.0e4
+"""Largest accepted ``|x|`` or ``|y|`` of the pelvis [m], world frame. A G1 clip of ten minutes at a run of 3 m/s
+travels 1.8 km, so every recording fits; within 10 km a float32 coordinate still resolves 1 mm (its spacing at 1e4
+is 2^-10 m), so even a clip stored or converted in float32 before re-anchoring keeps its shape. Beyond it a clip
+is a unit or offset error (millimetres taken as metres, a geodetic origin), or would be quantised."""
+ROOT_HEIGHT_RANGE = (-0.5, 3.0)
+"""Accepted pelvis height [m] above the ground plane, (lowest, highest). The G1's pelvis is 0.76 m high standing,
+about 0.1 m lying down, and under 1.5 m at the top of any jump it can make; the margins admit files whose floor is
+off by some decimetres. A clip in centimetres (pelvis at 76) or shifted far up or down is refused."""
 
 
 class MotionFileError(ValueError):
@@ -56,6 +82,10 @@ class ValidationConfig:
     (LAFAN1 fall-and-get-up) peaks at 0.46 rad per frame."""
     joint_limit_margin: float = 0.05
     """Largest accepted excursion [rad] of a joint beyond its MJCF range."""
+    root_horizontal_limit: float = ROOT_HORIZONTAL_LIMIT
+    """Largest accepted ``|x|`` or ``|y|`` [m] of the pelvis (see :data:`ROOT_HORIZONTAL_LIMIT`)."""
+    root_height_range: tuple[float, float] = ROOT_HEIGHT_RANGE
+    """Accepted pelvis height [m], (lowest, highest) (see :data:`ROOT_HEIGHT_RANGE`)."""
     check_fk: bool = True
     """Replay the stored root and joints through the G1's FK and compare with the stored body positions."""
     fk_position_tolerance: float = 0.01
@@ -86,6 +116,33 @@ def breadth_first_body_order(kinematics) -> tuple[str, ...]:
         order.extend(frontier)
         frontier = [c for b in frontier for c in range(1, model.nbody) if parent[c] == b and c != b]
     return tuple(robot.BODY_NAMES[b - 1] for b in order)
+
+
+def file_fps(value, *, origin: str, what: str = "fps") -> float:
+    """A file's frame rate [Hz] from whatever it stores (a number, a 0-d or one-element array).
+
+    Raises:
+        MotionFileError: naming ``origin`` when ``value`` is not one real number within :data:`FILE_FPS_RANGE`
+            (``"fifty"``, ``[]``, ``[50, 60]``, ``True``, NaN, 0, negative).
+    """
+    low, high = FILE_FPS_RANGE
+    try:
+        array = np.asarray(value)
+    except ValueError:  # a ragged list
+        array = np.empty(0)
+    if array.dtype.kind not in "iuf" or array.size != 1:
+        raise MotionFileError(f"{origin}: {what} is {_shown(value)}, expected one frame rate in Hz (a number)")
+    fps = float(array.reshape(-1)[0])
+    if not np.isfinite(fps) or fps <= 0.0:
+        raise MotionFileError(f"{origin}: {what} is {fps:g}, expected a positive frame rate in Hz")
+    if not low <= fps <= high:
+        raise MotionFileError(f"{origin}: {what} is {fps:g} Hz, outside the accepted [{low:g}, {high:g}] Hz")
+    return fps
+
+
+def _shown(value) -> str:
+    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _where(path: str | Path | None, clip: MotionClip) -> str:
@@ -139,9 +196,26 @@ def _check_finite(clip: MotionClip, fail) -> None:
             fail(f"{key} holds NaN or inf, first at frame {int(np.argmax(bad))}")
 
 
+def check_root_range(root_pos: np.ndarray, config: ValidationConfig, fail) -> None:
+    """Refuse (through ``fail(problem)``) a finite pelvis trajectory [m], shape [T, 3], that leaves the bounds of
+    :attr:`ValidationConfig.root_horizontal_limit` and :attr:`ValidationConfig.root_height_range`."""
+    horizontal = np.abs(root_pos[:, :2])
+    if (horizontal > config.root_horizontal_limit).any():
+        frame, axis = np.argwhere(horizontal > config.root_horizontal_limit)[0]
+        fail(f"root {'xy'[axis]} is {root_pos[frame, axis]:.6g} m at frame {frame}, beyond the horizontal bound of "
+             f"±{config.root_horizontal_limit:g} m (a unit or offset error? move the clip near the origin)")
+    low, high = config.root_height_range
+    height = root_pos[:, 2]
+    if ((height < low) | (height > high)).any():
+        frame = int(np.argmax((height < low) | (height > high)))
+        fail(f"root height is {height[frame]:.6g} m at frame {frame}, outside [{low:g}, {high:g}] m "
+             "(a unit error such as centimetres, or a floor far from z = 0?)")
+
+
 def _check_quaternions(quat: np.ndarray, fps: float, config: ValidationConfig, fail) -> np.ndarray:
     """Unit norm and continuity; returns the quaternions renormalised and made sign-continuous."""
-    norm = np.linalg.norm(quat, axis=-1)
+    with np.errstate(over="ignore"):  # a huge component is reported as a norm of inf
+        norm = np.linalg.norm(quat, axis=-1)
     off = np.abs(norm - 1.0) > config.quat_norm_tolerance
     if off.any():
         frame, body = np.argwhere(off)[0]
@@ -177,7 +251,10 @@ _VELOCITY_MATCH = 0.05
 
 
 def _relative_rms(stored: np.ndarray, expected: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((stored - expected) ** 2)) / max(np.sqrt(np.mean(expected**2)), _VELOCITY_FLOOR))
+    """RMS of ``stored - expected`` over that of ``expected``; ``inf`` where the squares overflow (a value of 1e200)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        rms = np.sqrt(np.mean((stored - expected) ** 2)) / max(np.sqrt(np.mean(expected**2)), _VELOCITY_FLOOR)
+    return float(rms) if np.isfinite(rms) else np.inf
 
 
 def _check_velocities(clip: MotionClip, kinematics, tolerance: float, fail) -> None:
@@ -203,6 +280,9 @@ def _check_velocities(clip: MotionClip, kinematics, tolerance: float, fail) -> N
         error = _relative_rms(stored, derived)
         if error <= _VELOCITY_MATCH:
             continue
+        if not np.isfinite(error):
+            fail(f"{key} reaches {np.max(np.abs(stored)):.3g}, orders of magnitude beyond the derivative of the stored "
+                 "poses")
         conventions = conventions()
         scale = float(np.sum(stored * derived) / max(np.sum(derived**2), 1e-12))
         if abs(scale) > 0.1 and abs(scale - 1.0) > 0.1:
@@ -231,7 +311,8 @@ def _fk_error(kinematics, clip: MotionClip, frames: np.ndarray, joint_order=None
     if body_order is not None:
         body_pos = body_pos[:, body_order]
     fk_pos, _ = kinematics.body_poses(body_pos[:, 0], clip.body_quat_w[frames, 0], joint_pos)
-    return np.linalg.norm(fk_pos - body_pos, axis=-1)
+    with np.errstate(over="ignore"):  # a stored position of 1e200 m is an infinite distance
+        return np.linalg.norm(fk_pos - body_pos, axis=-1)
 
 
 def _fk_diagnosis(kinematics, clip: MotionClip, tolerance: float) -> str:
@@ -272,8 +353,9 @@ def validate(
         config: The bounds.
 
     Raises:
-        MotionFileError: naming the file and the first problem found: fps, shapes, names, length, NaN/inf, quaternion
-            norm or continuity, joint limits, body positions off FK, or velocities that are not the poses' derivative.
+        MotionFileError: naming the file and the first problem found: fps, shapes, names, length, NaN/inf, root
+            position out of bounds, quaternion norm or continuity, joint limits, body positions off FK, or velocities
+            that are not the poses' derivative.
     """
     where = _where(path, clip)
 
@@ -291,6 +373,9 @@ def validate(
     if clip.frame_count < config.min_frame_count:
         fail(f"{clip.frame_count} frames, shorter than the minimum of {config.min_frame_count}")
     _check_finite(clip, fail)
+    root = robot.BODY_NAMES.index(robot.ROOT_BODY_NAME)
+    check_root_range(np.asarray(clip.body_pos_w, dtype=np.float64)[:, root if body_order is None else body_order[root]],
+                     config, fail)
 
     def joints(a):
         a = np.asarray(a, dtype=np.float64)
