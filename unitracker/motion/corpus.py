@@ -56,13 +56,24 @@ def evaluation_group(family: str) -> str:
     return EvaluationGroup.OTHER
 
 
-def corpus_clips(config: CorpusConfig = CorpusConfig(), *, workers: int = 1, cache: bool = True) -> list[MotionClip]:
+def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, ...] | None = None, workers: int = 1,
+                 cache: bool = True) -> list[MotionClip]:
     """The corpus's procedural clips, quasi-static families first (see
-    :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``)."""
+    :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``).
+
+    Args:
+        families: Only these families (default: all of the corpus's).
+    """
     from unitracker.motion.generator import generate_default_clips
 
-    clips = generate_default_clips(seed_count=config.static_seed_count, families=FAMILIES, cache=cache,
-                                   workers=workers)
-    clips += generate_default_clips(seed_count=config.locomotion_seed_count, families=LOCOMOTION_FAMILIES,
-                                    cache=cache, workers=workers)
+    static = tuple(f for f in FAMILIES if families is None or f in families)
+    locomotion = tuple(f for f in LOCOMOTION_FAMILIES if families is None or f in families)
+    unknown = set(families or ()) - set(static) - set(locomotion)
+    if unknown:
+        raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(FAMILIES + LOCOMOTION_FAMILIES)}")
+    clips = generate_default_clips(seed_count=config.static_seed_count, families=static, cache=cache,
+                                   workers=workers) if static else []
+    if locomotion:
+        clips += generate_default_clips(seed_count=config.locomotion_seed_count, families=locomotion, cache=cache,
+                                        workers=workers)
     return clips
