@@ -59,7 +59,8 @@ def evaluation_group(family: str) -> str:
 def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, ...] | None = None, workers: int = 1,
                  cache: bool = True) -> list[MotionClip]:
     """The corpus's procedural clips, quasi-static families first (see
-    :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``).
+    :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``). The few seeds that
+    no attempt makes pass the gates are left out (the same ones every time).
 
     Args:
         families: Only these families (default: all of the corpus's).
@@ -72,8 +73,8 @@ def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, 
     if unknown:
         raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(FAMILIES + LOCOMOTION_FAMILIES)}")
     clips = generate_default_clips(seed_count=config.static_seed_count, families=static, cache=cache,
-                                   workers=workers) if static else []
+                                   workers=workers, skip_failures=True) if static else []
     if locomotion:
         clips += generate_default_clips(seed_count=config.locomotion_seed_count, families=locomotion, cache=cache,
-                                        workers=workers)
+                                        workers=workers, skip_failures=True)
     return clips

@@ -63,6 +63,9 @@ class GateFailure(RuntimeError):
         lines = "; ".join(f"attempt {i}: {', '.join(v)}" for i, v in enumerate(failures))
         super().__init__(f"procedural clip {clip_name(family, seed)} failed its gates in every attempt: {lines}")
 
+    def __reduce__(self):
+        return GateFailure, (self.family, self.seed, self.failures)
+
 
 def clip_name(family: str, seed: int) -> str:
     """Dataset name of a procedural clip: ``proc/<family>/<seed:03d>``."""
@@ -190,13 +193,17 @@ def _store(family: str, seed: int, fps: float, solved: IKResult) -> None:
         raise
 
 
-def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult]:
-    clip, _, _, solved = _generate(*key, GeneratorConfig())
+def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | None:
+    """The clip of ``key`` and its IK solution, or ``None`` if no attempt meets the gates."""
+    try:
+        clip, _, _, solved = _generate(*key, GeneratorConfig())
+    except GateFailure:
+        return None
     return clip, solved
 
 
 def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | None = None, cache: bool = True,
-                           workers: int = 1) -> list[MotionClip]:
+                           workers: int = 1, skip_failures: bool = False) -> list[MotionClip]:
     """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family.
 
     Args:
@@ -206,6 +213,8 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
         workers: Processes generating the clips not in the cache (1 = in this process). They are started with
             ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1 needs the usual
             ``if __name__ == "__main__":`` guard.
+        skip_failures: Leave out the (family, seed) pairs that no attempt makes pass the gates, instead of raising.
+            Deterministic: the same pairs are left out every time.
 
     Raises:
         KeyError: if a family is unknown.
@@ -222,16 +231,27 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
             if (clip := _load_cached(*key, fps)) is not None:
                 clips[key] = clip
     missing = [key for key in keys if key not in clips]
+    failed = []
+
+    def keep(key: tuple[str, int], result: tuple[MotionClip, IKResult] | None) -> None:
+        if result is None:
+            failed.append(key)
+            return
+        clips[key] = result[0]
+        if cache:  # as each arrives, so that an interrupted build keeps what it made
+            _store(*key, fps, result[1])
+
     if workers > 1 and len(missing) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            fresh = list(pool.map(_generate_default, missing, chunksize=4))
+            for key, result in zip(missing, pool.map(_generate_default, missing, chunksize=2)):
+                keep(key, result)
     else:
-        fresh = [_generate_default(key) for key in missing]
-    for key, (clip, solved) in zip(missing, fresh):
-        clips[key] = clip
-        if cache:
-            _store(*key, fps, solved)
-    return [clips[key] for key in keys]
+        for key in missing:
+            keep(key, _generate_default(key))
+    if failed and not skip_failures:
+        family, seed = failed[0]
+        _generate(family, seed, GeneratorConfig())  # raises the GateFailure with every attempt's violations
+    return [clips[key] for key in keys if key in clips]
