@@ -115,9 +115,9 @@ def last_json(text: str) -> dict:
 
 def checkpoint_iteration(path: Path) -> int:
     """The iteration a checkpoint (full or deployable) was saved at."""
-    import torch
+    from unitracker.learn.checkpoint import read_checkpoint
 
-    return int(torch.load(path, map_location="cpu", weights_only=False, mmap=True)["iteration"])
+    return int(read_checkpoint(path)["iteration"])
 
 
 def run_logged(commands: list[list[str]], logs: list[Path], *, parallel: bool) -> list[str]:

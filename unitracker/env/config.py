@@ -17,6 +17,7 @@ from unitracker.motion.sampler import SamplerConfig
 from unitracker.sim.builder import SimConfig
 
 __all__ = [
+    "NOISE_LEVELS",
     "ActionConfig",
     "EnvConfig",
     "ObsConfig",
@@ -41,6 +42,10 @@ class ActionConfig:
     """Length of the action delay line [control steps]; the per-env delay is drawn in [0, this] when randomised."""
 
 
+NOISE_LEVELS = (0, 1, 2)
+"""The student observation noise levels of the paper (:attr:`ObsConfig.noise_level`); the scripts accept these."""
+
+
 @dataclass(frozen=True)
 class ObsConfig:
     """Observation windows and noise."""
@@ -48,7 +53,8 @@ class ObsConfig:
     history_length: int = 25
     """Steps of proprioceptive history in the student observation (the paper's 25)."""
     noise_level: int = 0
-    """Student observation noise level: 0 none, 1 and 2 scale :attr:`noise_scales` by 1 and 2."""
+    """Student observation noise level, one of :data:`NOISE_LEVELS`: 0 none, 1 and 2 scale :attr:`noise_scales` by 1
+    and 2."""
     noise_scales: tuple[float, float, float, float, float] = (0.01, 0.15, 0.2, 0.05, 0.0)
     """Uniform noise half-widths per noise level 1 of the student's proprioception, in order: joint position
     [rad], joint velocity [rad/s], root angular velocity [rad/s], projected gravity [1], previous action [1]."""
@@ -204,9 +210,12 @@ def trained_env_config(base: EnvConfig, checkpoint: str | os.PathLike) -> EnvCon
     """``base`` with the settings a checkpoint's policy was trained with that decide what it observes and what its
     actions do: the history and future windows, the PD gain scale, the action clip and scale. The rest (rewards,
     randomisation, sampling) reaches neither a deterministic evaluation nor an exported policy's contract."""
-    import torch
+    from unitracker.learn.checkpoint import CheckpointError, read_checkpoint
 
-    env = torch.load(checkpoint, map_location="cpu", weights_only=True)["config"]["env"]
+    try:
+        env = read_checkpoint(checkpoint)["config"]["env"]
+    except (KeyError, TypeError):
+        raise CheckpointError(f"{checkpoint} holds no env config (not written by a training script)") from None
     return dataclasses.replace(
         base,
         obs=dataclasses.replace(base.obs, history_length=env["obs"]["history_length"]),

@@ -15,11 +15,18 @@ __all__ = ["checkpoint_kind", "load_deployable", "policy_from_checkpoint"]
 
 
 def checkpoint_kind(path: Path) -> str:
-    """What a checkpoint holds, read from its layout: ``"teacher"``, ``"student"`` or ``"adapted"``."""
-    import torch
+    """What a checkpoint holds, read from its layout: ``"teacher"``, ``"student"`` or ``"adapted"``.
 
-    layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
-    return "adapted" if "adapt" in layout else "student" if "arch" in layout else "teacher"
+    Raises:
+        CheckpointError: if ``path`` is not a checkpoint of one of the training scripts (naming the problem).
+    """
+    from unitracker.learn.checkpoint import CheckpointMismatchError, checkpoint_kind as kind_of, read_checkpoint
+
+    kind = kind_of(read_checkpoint(path)["layout"])
+    if kind is None:
+        raise CheckpointMismatchError(f"{path} is a checkpoint, but of none of train/teacher.py, train/student.py and "
+                                      "train/adapt.py")
+    return kind.value
 
 
 def load_deployable(path: Path, obs_layout, device):

@@ -289,7 +289,7 @@ def export_policy_onnx(policy, path: str | Path, contract: PolicyContract, *, op
     import onnx
     import torch
 
-    from unitracker.motion.io import write_atomic
+    from unitracker.fileio import write_atomic
 
     if opset < 17:
         raise ValueError(f"opset {opset} < 17")

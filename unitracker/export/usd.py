@@ -34,6 +34,7 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.asset import G1_USD_PATH
+from unitracker.fileio import atomic_path
 from unitracker.motion.clip import MotionClip
 
 __all__ = ["GHOST_COLOR", "GHOST_OPACITY", "RolloutGeometry", "RolloutWriter", "write_clip_usd"]
@@ -192,14 +193,9 @@ class RolloutWriter:
         ref_q = np.stack(self._ref_frames) if self.ghost else None
         self._robot_frames, self._ref_frames = [], []
         layer = self._author(robot_q, ref_q)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        temp = self.path.with_name(f".{self.path.stem}.partial-{os.getpid()}{self.path.suffix}")
-        try:
+        with atomic_path(self.path) as temp:
             if not layer.Export(str(temp)):
                 raise OSError(f"{temp}: USD export failed")
-            os.replace(temp, self.path)
-        finally:
-            temp.unlink(missing_ok=True)
         return self.path
 
     def abort(self) -> None:

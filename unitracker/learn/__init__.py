@@ -6,9 +6,12 @@ Imports torch; ``import unitracker`` does not import this package.
 
 from unitracker.learn.checkpoint import (
     Checkpoint,
+    CheckpointError,
+    CheckpointKind,
     CheckpointMismatchError,
     layout_digest,
     load_checkpoint,
+    read_checkpoint,
     save_checkpoint,
 )
 from unitracker.learn.cvae import CVAE, CVAEConfig
@@ -40,6 +43,8 @@ __all__ = [
     "ActorCritic",
     "ActorCriticConfig",
     "Checkpoint",
+    "CheckpointError",
+    "CheckpointKind",
     "CheckpointMismatchError",
     "DistributedContext",
     "ObsNormalizer",
@@ -56,5 +61,6 @@ __all__ = [
     "init_distributed",
     "layout_digest",
     "load_checkpoint",
+    "read_checkpoint",
     "save_checkpoint",
 ]

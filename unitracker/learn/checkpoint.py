@@ -10,15 +10,19 @@ normalisers, its generator, learning rate); ``rng`` the global generators (torch
 NumPy's legacy global state), restored on load for code outside the learner that draws from them; ``config`` the
 run's configuration as plain data; ``extra`` whatever else the caller must resume (sampler, curriculum, env state).
 
-Safety: the file is written to a temporary file in the target directory, flushed and fsynced, then moved over the
-target with ``os.replace`` (atomic on POSIX), so an interrupted save leaves the previous checkpoint intact. Loading
-uses ``torch.load(weights_only=True)``; to allow that, NumPy arrays and scalars in the state are stored as tensors
-and restored as NumPy on load, enums as their values, dataclasses as dicts, and anything else that is not plain data
-(str, int, float, bool, None, tensors, lists, tuples, dicts with str keys) is rejected when saving.
+Safety: the file is written atomically (:func:`unitracker.fileio.write_atomic`: a temporary file beside the target,
+fsynced, then ``os.replace``), so an interrupted save leaves the previous checkpoint intact, and the next save removes
+the temporary file it left. Reading goes through :func:`read_checkpoint` alone, with ``torch.load(weights_only=True)``
+(no pickled code runs); to allow that, NumPy arrays and scalars in the state are stored as tensors and restored as
+NumPy on load, enums as their values, dataclasses as dicts, and anything else that is not plain data (str, int, float,
+bool, None, tensors, lists, tuples, dicts with str keys) is rejected when saving. A file that is missing, empty,
+truncated, not a torch file, not a checkpoint or of another format raises :class:`CheckpointError` naming the file
+and the problem.
 
 Layout: the caller describes what the networks' inputs and outputs mean (observation layout, joint order), as a
 string or a mapping of strings; loading with a different description raises :class:`CheckpointMismatchError`
-naming the entries that differ.
+naming the entries that differ, or the kinds (:class:`CheckpointKind`: teacher, student, adapted) when a checkpoint
+of one script is given to another.
 """
 
 from __future__ import annotations
@@ -28,8 +32,9 @@ import enum
 import hashlib
 import json
 import os
+import pickle
 import shutil
-import tempfile
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -37,19 +42,58 @@ from typing import Any
 import numpy as np
 import torch
 
+from unitracker.fileio import resolve_latest, write_atomic
 from unitracker.learn.normalizer import ObsNormalizer
 
-__all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointMismatchError", "average_checkpoints",
-           "keep_checkpoint", "layout_digest", "load_checkpoint", "save_checkpoint", "strip_checkpoint"]
+__all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointError", "CheckpointKind",
+           "CheckpointMismatchError", "average_checkpoints", "checkpoint_kind", "keep_checkpoint", "layout_digest",
+           "load_checkpoint", "read_checkpoint", "save_checkpoint", "strip_checkpoint"]
 
 _FORMAT = 1
 _NUMPY_TAG = "__numpy__"
+_KEYS = ("format", "iteration", "learner", "rng", "config", "layout", "layout_digest", "extra")
+_ZIP_MAGIC = b"PK\x03\x04"  # torch.save writes a zip archive
 
 Layout = str | Mapping[str, str]
 
 
-class CheckpointMismatchError(ValueError):
-    """A checkpoint was written for another observation layout or joint order than the one loading it."""
+class CheckpointError(ValueError):
+    """A file that is not a readable unitracker checkpoint; the message names the file and what is wrong."""
+
+
+class CheckpointMismatchError(CheckpointError):
+    """A checkpoint was written for another observation layout, joint order or script than the one loading it."""
+
+
+class CheckpointKind(enum.Enum):
+    """Which training script wrote a checkpoint, read from its layout."""
+
+    TEACHER = "teacher"
+    """``train/teacher.py``: a PPO actor-critic on the oracle observation."""
+    STUDENT = "student"
+    """``train/student.py``: a CVAE or MLP student on the deployable observation."""
+    ADAPTED = "adapted"
+    """``train/adapt.py``: a residual decoder on a frozen student (or from scratch)."""
+
+    @property
+    def script(self) -> str:
+        return {"teacher": "train/teacher.py", "student": "train/student.py", "adapted": "train/adapt.py"}[self.value]
+
+    def describe(self) -> str:
+        """``"a teacher checkpoint (train/teacher.py)"``."""
+        return f"{'an' if self is CheckpointKind.ADAPTED else 'a'} {self.value} checkpoint ({self.script})"
+
+
+def checkpoint_kind(layout: Mapping[str, str]) -> CheckpointKind | None:
+    """The kind of a checkpoint layout (:func:`unitracker.learn.runs.teacher_layout`, ``student_layout``,
+    :func:`unitracker.learn.residual.adapt_layout`), or None for a layout of none of the scripts."""
+    if "adapt" in layout:
+        return CheckpointKind.ADAPTED
+    if "arch" in layout:
+        return CheckpointKind.STUDENT
+    if layout.get("actor_obs") == "teacher":
+        return CheckpointKind.TEACHER
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,7 +140,6 @@ def save_checkpoint(path: str | os.PathLike, *, iteration: int, learner: Mapping
             written then.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {
         "format": _FORMAT,
         "iteration": int(iteration),
@@ -107,48 +150,84 @@ def save_checkpoint(path: str | os.PathLike, *, iteration: int, learner: Mapping
         "layout_digest": layout_digest(layout),
         "extra": _encode(dict(extra or {}), "extra"),
     }
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    return write_atomic(path, lambda file: torch.save(state, file))
+
+
+def read_checkpoint(path: str | os.PathLike, *, kind: CheckpointKind | None = None) -> dict[str, Any]:
+    """The stored state of a checkpoint file, as :func:`save_checkpoint` wrote it (tensors on the CPU, NumPy arrays
+    still encoded), after checking that it is one. The one reader of checkpoint files: every loader goes through it.
+
+    ``latest`` pointers in ``path`` are followed (:func:`unitracker.fileio.resolve_latest`).
+
+    Args:
+        kind: The kind the caller needs; another kind raises :class:`CheckpointMismatchError` naming both.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        CheckpointError: if the file is a directory, empty, truncated, not a torch file, holds pickled objects,
+            is not a unitracker checkpoint or of another format (the message names the file and the problem).
+    """
+    path = resolve_latest(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    if not path.is_file():
+        raise CheckpointError(f"{path} is a directory, not a checkpoint file (its checkpoint.pt?)")
+    with open(path, "rb") as file:
+        head = file.read(len(_ZIP_MAGIC))
+    if not head:
+        raise CheckpointError(f"{path} is empty (0 bytes): not a checkpoint (a copy or save that was cut off?)")
     try:
-        with os.fdopen(handle, "wb") as file:
-            torch.save(state, file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
-    _fsync_directory(path.parent)
-    return path
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        # torch's message would advise weights_only=False, which runs whatever code the file holds: never do that.
+        raise CheckpointError(f"{path} holds pickled Python objects besides tensors and plain data: not a unitracker "
+                              "checkpoint (it is not unpickled, which could run code from the file)") from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as error:
+        if head == _ZIP_MAGIC:
+            raise CheckpointError(f"{path} is truncated or damaged: a torch archive that cannot be read "
+                                  f"({type(error).__name__}); the run's previous save or a copy may be whole") from None
+        raise CheckpointError(f"{path} is not a torch checkpoint file (it does not start as one)") from None
+    if not isinstance(state, dict) or "format" not in state:
+        held = f"keys {sorted(map(str, state))[:6]}" if isinstance(state, dict) else f"a {type(state).__name__}"
+        raise CheckpointError(f"{path} is a torch file but not a unitracker checkpoint (it holds {held})")
+    if state["format"] != _FORMAT:
+        raise CheckpointError(f"{path} is a checkpoint of format {state['format']!r}; this version reads format "
+                              f"{_FORMAT}")
+    missing = [key for key in _KEYS if key not in state]
+    if missing or not isinstance(state["layout"], dict):
+        raise CheckpointError(f"{path} is not a whole unitracker checkpoint (it lacks {missing or ['layout']})")
+    stored = checkpoint_kind(state["layout"])
+    if kind is not None and stored is not kind:
+        what = stored.describe() if stored is not None else "not a checkpoint of a training script"
+        raise CheckpointMismatchError(f"{path} is {what}; {kind.describe()} is needed here")
+    return state
 
 
 def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_rng: bool = True) -> Checkpoint:
     """Read a checkpoint written by :func:`save_checkpoint`, refusing one of another layout.
 
     Args:
-        path: Checkpoint file.
+        path: Checkpoint file (``latest`` pointers are followed).
         layout: The layout description of the code loading it; must equal the stored one.
         restore_global_rng: Set the global torch (CPU and saved CUDA devices) and NumPy generators to their
             saved states.
 
     Raises:
         FileNotFoundError: if ``path`` does not exist.
-        CheckpointMismatchError: if the stored layout differs from ``layout`` (the message lists the entries).
-        ValueError: if the file is not a checkpoint of this format.
+        CheckpointMismatchError: if the stored layout differs from ``layout`` (the message names the kinds when a
+            checkpoint of one script is loaded by another, else lists the differing entries).
+        CheckpointError: if the file is not a checkpoint of this format (:func:`read_checkpoint`).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or state.get("format") != _FORMAT:
-        raise ValueError(f"{path} is not a unitracker checkpoint of format {_FORMAT}")
     expected = _layout_dict(layout)
+    state = read_checkpoint(path, kind=checkpoint_kind(expected))
+    path = resolve_latest(path)
     if state["layout_digest"] != layout_digest(expected):
         stored = state["layout"]
         differing = sorted(key for key in stored.keys() | expected.keys() if stored.get(key) != expected.get(key))
         lines = [f"  {key}: checkpoint {stored.get(key, '<missing>')!r}, expected {expected.get(key, '<missing>')!r}"
                  for key in differing]
-        raise CheckpointMismatchError(f"checkpoint {path} was written for another layout; differing entries:\n"
-                                      + "\n".join(lines))
+        raise CheckpointMismatchError(f"checkpoint {path} was written for another layout (observation windows, "
+                                      "joint order or architecture); differing entries:\n" + "\n".join(lines))
     if restore_global_rng:
         _set_global_rng_state(state["rng"])
     return Checkpoint(path=path, iteration=int(state["iteration"]), learner=_decode(state["learner"]),
@@ -271,10 +350,7 @@ def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathL
 
 
 def _read(source: Path) -> dict[str, Any]:
-    state = torch.load(source, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or state.get("format") != _FORMAT:
-        raise ValueError(f"{source} is not a unitracker checkpoint of format {_FORMAT}")
-    return state
+    return read_checkpoint(source)
 
 
 def _write_inference(state: dict[str, Any], source: Path, target: str | os.PathLike,
@@ -377,17 +453,3 @@ def _set_global_rng_state(state: Mapping[str, Any]) -> None:
         saved = state["torch_cuda"]
         for index in range(min(len(saved), torch.cuda.device_count())):
             torch.cuda.set_rng_state(saved[index], device=index)
-
-
-def _fsync_directory(directory: Path) -> None:
-    """Persist the rename itself (POSIX); a no-op where directories cannot be opened."""
-    try:
-        descriptor = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)

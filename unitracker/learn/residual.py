@@ -302,11 +302,11 @@ def load_adapted(path: Path, obs_layout, device: torch.device | str) -> Residual
 
     ``policy(obs["student"])`` plays ``a_final``; ``policy.student(obs["student"])`` the student alone.
     """
-    from unitracker.learn.checkpoint import load_checkpoint
+    from unitracker.learn.checkpoint import CheckpointKind, CheckpointMismatchError, load_checkpoint, read_checkpoint
 
-    mode = torch.load(path, map_location="cpu", weights_only=True)["layout"].get("adapt")
+    mode = read_checkpoint(path, kind=CheckpointKind.ADAPTED)["layout"]["adapt"]
     if mode not in ("residual", "scratch"):
-        raise ValueError(f"{path} is not a train/adapt.py checkpoint")
+        raise CheckpointMismatchError(f"{path} is an adaptation checkpoint of an unknown mode {mode!r}")
     checkpoint = load_checkpoint(path, layout=adapt_layout(obs_layout, from_scratch=mode == "scratch"),
                                  restore_global_rng=False)
     record = checkpoint.extra["student"]
