@@ -28,6 +28,7 @@ training spans several commands. ``--ema`` scores each run's moving average of i
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -37,6 +38,8 @@ from pathlib import Path
 from typing import Literal
 
 import tyro
+
+from unitracker import checks
 
 SCRIPTS = Path(__file__).resolve().parent
 SWEEPS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -62,8 +65,9 @@ class Args:
     """Which ablation."""
     values: tuple[str, ...] = ()
     """Values to run (default: the paper's, see ``SWEEPS``)."""
-    device: str = "cuda"
-    """Device of the trainings and evaluations."""
+    device: str = checks.AUTO_DEVICE
+    """Device of the trainings and evaluations: ``auto`` (the GPU where one is available, else the CPU), ``cpu``,
+    ``cuda``."""
     parallel: bool = False
     """Train every value at once, one process each, then run every evaluation at once; otherwise one by one."""
     splits: tuple[Literal["train", "test"], ...] = ("train", "test")
@@ -89,6 +93,8 @@ class Args:
     ema: bool = False
     """Evaluate the moving average of each run's weights (``train/student.py --dagger.ema-decay``) in place of its last
     weights."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def dataset_flags(args: Args) -> list[str]:
@@ -182,8 +188,18 @@ def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
 
 
 def main(args: Args, student_flags: list[str]) -> list[dict]:
+    from unitracker.env import NOISE_LEVELS
+
     if args.eval_only and args.train_only:
-        raise ValueError("--eval-only and --train-only exclude each other")
+        raise checks.UsageError("--eval-only and --train-only exclude each other")
+    args = dataclasses.replace(args, device=checks.resolve_device(args.device))
+    checks.require_positive(eval_env_count=args.eval_env_count, log_window=args.log_window)
+    checks.require_non_negative(seed_count=args.seed_count)
+    for level in args.noise_levels:
+        checks.require_range("noise_levels", level, min(NOISE_LEVELS), max(NOISE_LEVELS))
+    checks.require_writable_dir("runs_dir", args.runs_dir)
+    if not args.train_only:
+        checks.require_writable_dir("out_dir", args.out_dir)
     flag, paper_values = SWEEPS[args.sweep]
     values = list(args.values or paper_values)
     run_dirs = [args.runs_dir / args.sweep / value for value in values]
@@ -237,4 +253,4 @@ def split_argv(argv: list[str]) -> tuple[list[str], list[str]]:
 
 if __name__ == "__main__":
     own, forwarded = split_argv(sys.argv[1:])
-    main(tyro.cli(Args, args=own), forwarded)
+    checks.run_script(lambda args: main(args, forwarded), tyro.cli(Args, args=own))

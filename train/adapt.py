@@ -1,9 +1,9 @@
 """Stage 3: fast adaptation of the frozen student to chosen clips, a residual decoder trained by PPO.
 
-    python train/adapt.py --device cuda --student runs/student/<run>/checkpoint.pt --clips proc/steps/014
-    python train/adapt.py --device cuda --student <...> --from-csv out/eval/clips.csv --worst 16     # batch mode
-    python train/adapt.py --device cuda --from-scratch --clips proc/steps/014                        # the baseline
-    python train/adapt.py --device cuda --student <...> --clips proc/steps/014 --resume runs/adapt/<run>/checkpoint.pt
+    python train/adapt.py --student runs/student/<ablation>/latest/checkpoint.pt --clips proc/steps/014
+    python train/adapt.py --student <...> --from-csv out/eval/clips.csv --worst 16     # batch mode
+    python train/adapt.py --from-scratch --clips proc/steps/014                        # the baseline
+    python train/adapt.py --student <...> --clips proc/steps/014 --resume runs/adapt/<run>/latest/checkpoint.pt
     python train/evaluate.py --checkpoint runs/adapt/<run>/checkpoint.pt --split test               # plays a_final
     python train/adapt_compare.py --adapt-dir runs/adapt/<run> --scratch-dir runs/adapt/<baseline run>
 
@@ -22,7 +22,8 @@ decoder's weights as ``eval_ema/*`` (ship it with ``train/ship.py --ema``). Chec
 policy (decoder, critic, log-std, its normalisers), optimiser, generator, env state (sampler included), RNG,
 iteration, the clip names, the accumulated training wall time and the frozen student itself (weights, normaliser,
 architecture: the checkpoint plays without the student's file; a resume with another student or other clips is
-refused) and the moving average if one is kept. ``--time-budget-s`` stops a run cleanly.
+refused) and the moving average if one is kept. ``--time-budget-s`` stops a run cleanly. A run directory that holds
+a checkpoint is refused unless the run resumes it or ``--overwrite`` is given.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ import torch
 import tyro
 import warp as wp
 
-from unitracker.env import TrackingEnv, student_env_config
+from unitracker import checks
+from unitracker.env import NOISE_LEVELS, TrackingEnv, student_env_config
 from unitracker.learn.average import WeightAverage
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.curriculum import Curriculum
@@ -56,11 +58,14 @@ from unitracker.learn.residual import (
     student_record,
 )
 from unitracker.learn.runs import (
+    RUN_CHECKPOINT,
     RolloutTally,
+    announce_run_dir,
     budget_exhausted,
     perf_scalars,
     load_student,
     plain,
+    prepare_run_dir,
     rank_checkpoint,
     progress,
     start_process,
@@ -73,8 +78,9 @@ from unitracker.motion.library import MotionLibrary
 
 @dataclass(frozen=True)
 class Args:
-    student: Path = Path("runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt")
-    """Checkpoint of the stage-2 student (train/student.py); unused with ``--from-scratch``."""
+    student: Path = Path("runs/student/cvae_latent64_future5_kl0.1_noise0/latest/checkpoint.pt")
+    """Checkpoint of the stage-2 student (train/student.py; by default the newest run of the paper's CVAE); unused with
+    ``--from-scratch``."""
     from_scratch: bool = False
     """Train the same residual network with no student (``a_final = ã``): the paper's baseline."""
     clips: tuple[str, ...] = ()
@@ -83,8 +89,9 @@ class Args:
     """Per-clip CSV of train/evaluate.py (``clips.csv``) to take the ``--worst`` clips from."""
     worst: int = 1
     """With ``--from-csv``: how many clips, the failed ones first (earliest failure first), then by MPKPE."""
-    device: str = "cuda"
-    """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device of this process: ``auto`` (the GPU where one is available, else the CPU), ``cpu``,
+    ``cuda`` (the rank's GPU under torchrun)."""
     tf32: bool = True
     """Let the networks' float32 matmuls use TF32 tensor cores on CUDA (no effect on CPUs or on the env)."""
     env_count: int = 4096
@@ -94,9 +101,12 @@ class Args:
     seed: int = 0
     """Run seed (rank r uses seed + r)."""
     run_dir: Path | None = None
-    """Checkpoint, tensorboard logs and the resolved config go here (``None``: runs/adapt/<mode>_<clips>)."""
+    """Checkpoint, tensorboard logs and the resolved config go here (``None``: a new ``runs/adapt/<mode>_<clips>/<time>``,
+    pointed at by ``.../latest``; with ``--resume``, its directory)."""
     resume: Path | None = None
     """Checkpoint to continue from."""
+    overwrite: bool = False
+    """Let this new run replace the checkpoint already in ``--run-dir``."""
     save_every: int = 50
     """Iterations between checkpoints."""
     eval_every: int = 50
@@ -130,6 +140,8 @@ class Args:
     penalties learns to fall at once; off for adaptation, whose student already stays up)."""
     curriculum: Curriculum = Curriculum()
     """The penalty curriculum, when on."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def worst_clips(csv_path: Path, count: int) -> list[str]:
@@ -149,11 +161,16 @@ def worst_clips(csv_path: Path, count: int) -> list[str]:
     return [row["clip"] for row in sorted(rows, key=hardness)[:count]]
 
 
-def select_clips(dataset, args: Args) -> list:
-    """The clips named by ``--clips`` or taken from ``--from-csv``, in that order, from every split of ``dataset``."""
+def chosen_clip_names(args: Args) -> list[str]:
+    """The names of the clips named by ``--clips`` or taken from ``--from-csv``, in that order."""
     if bool(args.clips) == (args.from_csv is not None):
         raise SystemExit("choose the clips with exactly one of --clips and --from-csv")
-    names = list(args.clips) if args.clips else worst_clips(args.from_csv, args.worst)
+    return list(args.clips) if args.clips else worst_clips(args.from_csv, args.worst)
+
+
+def select_clips(dataset, args: Args) -> list:
+    """The clips named by ``--clips`` or taken from ``--from-csv``, in that order, from every split of ``dataset``."""
+    names = chosen_clip_names(args)
     try:
         clips = dataset.named(names)
     except KeyError as e:
@@ -171,8 +188,22 @@ def default_run_dir(args: Args, clip_names: list[str]) -> Path:
 
 
 def main(args: Args) -> None:
-    context = start_process(args.device, tf32=args.tf32)
+    device = checks.resolve_device(args.device)
+    checks.require_positive(env_count=args.env_count, iterations=args.iterations, save_every=args.save_every,
+                            worst=args.worst, future_count=args.future_count, history_length=args.history_length,
+                            time_budget_s=args.time_budget_s)
+    checks.require_non_negative(eval_every=args.eval_every, seed_count=args.seed_count)
+    checks.require_range("noise_level", args.noise_level, min(NOISE_LEVELS), max(NOISE_LEVELS))
+    checks.require_range("ema_decay", args.ema_decay, 0.0, 1.0)
+    checks.require_file("student", None if args.from_scratch else args.student)
+    checks.require_file("from_csv", args.from_csv)
+    checks.require_file("resume", args.resume)
+    names = chosen_clip_names(args)
+    context = start_process(device, tf32=args.tf32)
     device = context.device
+    run_dir = prepare_run_dir(args.run_dir, root=default_run_dir(args, names), resume=args.resume,
+                              overwrite=args.overwrite, context=context)
+    checks.require_writable_dir("run_dir", run_dir)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     if args.ppo.normalize_obs or (args.ppo.actor_obs_key, args.ppo.critic_obs_key) != ("student", "critic"):
         raise SystemExit("the residual policy reads the raw 'student' and 'critic' observations and normalises them "
@@ -183,7 +214,6 @@ def main(args: Args) -> None:
                                             motions=args.motions))
     clips = select_clips(dataset, args)
     clip_names = [clip.name for clip in clips]
-    run_dir = args.run_dir if args.run_dir is not None else default_run_dir(args, clip_names)
     log = RankZeroLogger(context, run_dir / "tensorboard")
     library = MotionLibrary.from_clips(clips, device=str(device))
     config = student_env_config(args.env_count, noise_level=args.noise_level)
@@ -227,11 +257,12 @@ def main(args: Args) -> None:
     run_config = {"args": plain(args), "env": plain(config), "clips": clip_names,
                   "student_digest": None if record is None else record["digest"]}
     if context.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
+        announce_run_dir(run_dir, overwrite=args.overwrite, defaulted=args.run_dir is None and args.resume is None,
+                         log=log)
         (run_dir / "config.json").write_text(json.dumps(run_config, indent=1))
 
     def save(iteration: int) -> None:
-        path = rank_checkpoint(run_dir / "checkpoint.pt", context.rank)
+        path = rank_checkpoint(run_dir / RUN_CHECKPOINT, context.rank)
         learner = ppo.state_dict() | ({} if ema is None else {"ema": ema.state_dict()})
         save_checkpoint(path, iteration=iteration, learner=learner, layout=layout, config=run_config,
                         extra={"env": env.state_dict(), "student": record, "wall_s": wall_s,
@@ -295,4 +326,4 @@ def _residual_rms(policy: ResidualPolicy, ppo) -> float:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -1,6 +1,6 @@
 """Evaluate a policy on a split of the default dataset: every clip from its start, no randomisation or noise.
 
-    python train/evaluate.py --checkpoint runs/teacher/checkpoint.pt --split test --device cuda
+    python train/evaluate.py --checkpoint runs/teacher/latest/checkpoint.pt --split test
     python train/evaluate.py --policy replay --split test            # the PD-replay baseline
 
 Writes ``clips.csv`` (per clip: the metrics, the failure that ended the clip, root-relative MPKPE, root drift),
@@ -23,6 +23,9 @@ import torch
 import tyro
 import warp as wp
 
+from unitracker import checks
+
+_LISTED_CLIPS = 12  # clips named in the message of an empty split
 
 @dataclass(frozen=True)
 class Args:
@@ -32,12 +35,12 @@ class Args:
     """What acts: the checkpoint's policy (its mean), or PD targets set to the reference (no learning)."""
     split: Literal["train", "test", "stress"] = "test"
     """Which split of the default dataset."""
-    device: str = "cuda"
-    """Torch and Warp device."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device: ``auto`` (the GPU where one is available, else the CPU), ``cpu``, ``cuda``."""
     env_count: int = 1024
     """Clips played at once."""
     noise_level: int = 0
-    """Student observation noise level (0, 1, 2)."""
+    """Student observation noise level (0, 1, 2: ``unitracker.env.NOISE_LEVELS``)."""
     seed_count: int = 25
     """Generator seeds per family of the procedural dataset."""
     families: tuple[str, ...] | None = None
@@ -51,7 +54,24 @@ class Args:
     """For a ``train/adapt.py`` checkpoint: play the adapted policy (``a + ã``); ``--no-residual``: the student
     alone."""
     out_dir: Path = Path("out/eval")
-    """Where the CSV, JSON and PNG go."""
+    """Where the CSV, JSON and PNG go (checked writable before the sweep)."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
+
+
+def empty_split_message(dataset, split) -> str:
+    """Why a split holds no clip: which clips went to which split, and which were filtered out (one line)."""
+    entries = dataset.manifest.entries
+    counts = {s.value: sum(e.split is s for e in entries) for s in type(split)}
+    listed = [f"{e.source or e.name} -> {e.split.value}" for e in entries if e.family == "other"] or \
+             [f"{e.name} -> {e.split.value}" for e in entries]
+    more = f" and {len(listed) - _LISTED_CLIPS} more" if len(listed) > _LISTED_CLIPS else ""
+    dropped = [f"{d.name} ({d.reason})" for d in dataset.report.dropped]
+    return (f"the {split.value} split is empty: of {len(entries)} clips, "
+            + ", ".join(f"{n} {s}" for s, n in counts.items())
+            + (f"; {'; '.join(listed[:_LISTED_CLIPS])}{more}" if listed else "")
+            + (f"; filtered out: {'; '.join(dropped[:_LISTED_CLIPS])}" if dropped else "")
+            + " (a clip's split follows its name's hash: choose another --split or rename the clips)")
 
 
 def main(args: Args) -> None:
@@ -63,10 +83,21 @@ def main(args: Args) -> None:
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
+    from unitracker.env import NOISE_LEVELS
+    from unitracker.learn.checkpoint import read_checkpoint
+
+    device = checks.resolve_device(args.device)
+    checks.require_positive(env_count=args.env_count)
+    checks.require_non_negative(seed_count=args.seed_count)
+    checks.require_range("noise_level", args.noise_level, min(NOISE_LEVELS), max(NOISE_LEVELS))
+    if args.policy == "checkpoint" and args.checkpoint is None:
+        raise checks.UsageError("--checkpoint is required with --policy checkpoint")
+    checks.require_file("checkpoint", args.checkpoint)
+    checks.require_writable_dir("out_dir", args.out_dir)
     torch.set_flush_denormal(True)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     if args.checkpoint is not None:
-        trained = (torch.load(args.checkpoint, map_location="cpu", weights_only=True)["config"] or {}).get("args", {})
+        trained = (read_checkpoint(args.checkpoint)["config"] or {}).get("args", {})
         if trained.get("seed_count", args.seed_count) != args.seed_count:
             print(f"warning: {args.checkpoint} was trained with --seed-count {trained['seed_count']}; with "
                   f"{args.seed_count} the split is another, and clips it trained on can be in this {args.split} split")
@@ -74,15 +105,15 @@ def main(args: Args) -> None:
                                             motions=args.motions))
     clips = dataset.split_clips(Split(args.split))
     if not clips:
-        raise SystemExit(f"the {args.split} split is empty")
-    library = MotionLibrary.from_clips(clips, device=args.device)
+        raise checks.UsageError(empty_split_message(dataset, Split(args.split)))
+    library = MotionLibrary.from_clips(clips, device=device)
     env_count = min(args.env_count, len(clips))
     max_frames = int(library.clip_frame_count.numpy().max())
     base = teacher_env_config(env_count)
     if args.policy != "replay" and args.checkpoint is not None:
         base = trained_env_config(base, args.checkpoint)  # its windows (an ablation's), gains and action scale
     config = evaluation_config(base, env_count, max_frames=max_frames, noise_level=args.noise_level)
-    env = TrackingEnv(config, library, device=args.device)
+    env = TrackingEnv(config, library, device=device)
     if args.policy == "replay":
         policy, name = reference_replay_policy(env), "PD replay"
     else:
@@ -97,4 +128,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -1,11 +1,11 @@
 """Stage 2: distil the frozen teacher into a deployable student by online DAgger.
 
-    python train/student.py --device cuda --teacher runs/teacher/checkpoint.pt                  # the paper's CVAE
-    python train/student.py --device cuda --arch mlp                                            # the MLP baseline
-    python train/student.py --device cuda --latent-dim 32                                       # one ablation
-    python train/student.py --device cuda --future-count 10 --kl-weight 0.01 --noise-level 1    # others
-    python train/student.py --device cuda --resume runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt
-    torchrun --nproc-per-node 2 train/student.py --device cuda                                  # data parallel
+    python train/student.py --teacher runs/teacher/latest/checkpoint.pt                  # the paper's CVAE
+    python train/student.py --arch mlp                                                   # the MLP baseline
+    python train/student.py --latent-dim 32                                              # one ablation
+    python train/student.py --future-count 10 --kl-weight 0.01 --noise-level 1           # others
+    python train/student.py --resume runs/student/cvae_latent64_future5_kl0.1_noise0/latest/checkpoint.pt
+    torchrun --nproc-per-node 2 train/student.py --device cuda                           # data parallel
 
 The paper's stage-2 setup: the teacher's env plus dynamics randomisation (PD gains, torque limits and noise, pushes,
 action delay) and the chosen observation noise level; the student acts, the frozen teacher (``PPO.act_inference`` on
@@ -15,6 +15,7 @@ training noise level; the teacher's own score on the same sweep is logged once a
 ``--dagger.ema-decay`` the moving average of the student's weights as ``eval_ema/*``. Checkpoints
 are atomic and hold the student, optimiser, normalisers, generator, env state (sampler included), RNG, iteration,
 config and the teacher's digest (a resume with another teacher is refused). ``--time-budget-s`` stops a run cleanly.
+A run directory that holds a checkpoint is refused unless the run resumes it or ``--overwrite`` is given.
 """
 
 from __future__ import annotations
@@ -32,17 +33,21 @@ import torch
 import tyro
 import warp as wp
 
-from unitracker.env import TrackingEnv, student_env_config
+from unitracker import checks
+from unitracker.env import NOISE_LEVELS, TrackingEnv, student_env_config
 from unitracker.learn.checkpoint import keep_checkpoint, load_checkpoint, save_checkpoint
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
 from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.runs import (
+    RUN_CHECKPOINT,
     RolloutTally,
+    announce_run_dir,
     budget_exhausted,
     perf_scalars,
     load_teacher,
     plain,
+    prepare_run_dir,
     rank_checkpoint,
     progress,
     start_process,
@@ -59,10 +64,11 @@ from unitracker.motion.library import MotionLibrary
 class Args:
     arch: StudentArch = StudentArch.CVAE
     """Student: the paper's CVAE, or the MLP-DAgger baseline."""
-    teacher: Path = Path("runs/teacher/checkpoint.pt")
-    """Checkpoint of the stage-1 teacher (train/teacher.py)."""
-    device: str = "cuda"
-    """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
+    teacher: Path = Path("runs/teacher/latest/checkpoint.pt")
+    """Checkpoint of the stage-1 teacher (train/teacher.py; by default its newest run's)."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device of this process: ``auto`` (the GPU where one is available, else the CPU), ``cpu``,
+    ``cuda`` (the rank's GPU under torchrun)."""
     tf32: bool = True
     """Let the networks' float32 matmuls use TF32 tensor cores on CUDA (no effect on CPUs or on the env)."""
     env_count: int = 4096
@@ -72,9 +78,12 @@ class Args:
     seed: int = 0
     """Run seed (rank r uses seed + r)."""
     run_dir: Path | None = None
-    """Checkpoint, tensorboard logs and the resolved config go here (``None``: runs/student/<arch and ablation>)."""
+    """Checkpoint, tensorboard logs and the resolved config go here (``None``: a new
+    ``runs/student/<arch and ablation>/<time>``, pointed at by ``.../latest``; with ``--resume``, its directory)."""
     resume: Path | None = None
     """Checkpoint to continue from."""
+    overwrite: bool = False
+    """Let this new run replace the checkpoint already in ``--run-dir``."""
     save_every: int = 50
     """Iterations between checkpoints."""
     keep_every: int = 0
@@ -105,10 +114,12 @@ class Args:
     cvae: Annotated[CVAEConfig, tyro.conf.arg(name="")] = CVAEConfig()
     """CVAE sizes and objective (flags without prefix: ``--latent-dim``, ``--kl-weight``, ...)."""
     mlp: MLPStudentConfig = MLPStudentConfig()
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def default_run_dir(args: Args) -> Path:
-    """``runs/student/<arch>_...``: one directory per ablation, so no command overwrites another's run."""
+    """``runs/student/<arch>_...``: one directory per ablation, holding a directory per run of it."""
     name = f"{args.arch.value}_"
     if args.arch == StudentArch.CVAE:
         name += f"latent{args.cvae.latent_dim}_"
@@ -123,12 +134,22 @@ def default_run_dir(args: Args) -> Path:
 
 
 def main(args: Args) -> None:
-    if args.keep_every < 0 or (args.keep_every > 0 and args.keep_every % args.save_every != 0):
-        raise ValueError(f"--keep-every {args.keep_every} is not a multiple of --save-every {args.save_every}")
-    context = start_process(args.device, tf32=args.tf32)
+    device = checks.resolve_device(args.device)
+    checks.require_positive(env_count=args.env_count, iterations=args.iterations, save_every=args.save_every,
+                            eval_clips=args.eval_clips, future_count=args.future_count,
+                            history_length=args.history_length, time_budget_s=args.time_budget_s)
+    checks.require_non_negative(eval_every=args.eval_every, keep_every=args.keep_every, seed_count=args.seed_count)
+    checks.require_range("noise_level", args.noise_level, min(NOISE_LEVELS), max(NOISE_LEVELS))
+    if args.keep_every > 0 and args.keep_every % args.save_every != 0:
+        raise checks.UsageError(f"--keep-every {args.keep_every} is not a multiple of --save-every {args.save_every}")
+    checks.require_file("teacher", args.teacher)
+    checks.require_file("resume", args.resume)
+    context = start_process(device, tf32=args.tf32)
     device = context.device
+    run_dir = prepare_run_dir(args.run_dir, root=default_run_dir(args), resume=args.resume, overwrite=args.overwrite,
+                              context=context)
+    checks.require_writable_dir("run_dir", run_dir)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
-    run_dir = args.run_dir if args.run_dir is not None else default_run_dir(args)
     log = RankZeroLogger(context, run_dir / "tensorboard")
     seed = context.seed(args.seed)
 
@@ -165,11 +186,12 @@ def main(args: Args) -> None:
         log.print(f"resumed {args.resume} at iteration {start_iteration}")
     run_config = {"args": plain(args), "env": plain(config), "teacher_digest": teacher_digest}
     if context.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
+        announce_run_dir(run_dir, overwrite=args.overwrite, defaulted=args.run_dir is None and args.resume is None,
+                         log=log)
         (run_dir / "config.json").write_text(json.dumps(run_config, indent=1))
 
     def save(iteration: int) -> None:
-        path = save_checkpoint(rank_checkpoint(run_dir / "checkpoint.pt", context.rank), iteration=iteration,
+        path = save_checkpoint(rank_checkpoint(run_dir / RUN_CHECKPOINT, context.rank), iteration=iteration,
                                learner=dagger.state_dict(), layout=layout, config=run_config,
                                extra={"env": env.state_dict(), "teacher_digest": teacher_digest})
         if context.is_main and args.keep_every > 0 and iteration % args.keep_every == 0:
@@ -215,4 +237,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args, config=(tyro.conf.EnumChoicesFromValues,)))
+    checks.run_script(main, tyro.cli(Args, config=(tyro.conf.EnumChoicesFromValues,)))

@@ -1,14 +1,15 @@
 """Stage 1: train the privileged teacher with PPO on the default train split.
 
-    python train/teacher.py --device cuda --env-count 4096                     # a fresh run under runs/teacher
-    python train/teacher.py --device cuda --resume runs/teacher/checkpoint.pt  # continue it
-    torchrun --nproc-per-node 2 train/teacher.py --device cuda                 # data parallel, one GPU per rank
+    python train/teacher.py --env-count 4096                               # a new run, runs/teacher/<time>
+    python train/teacher.py --resume runs/teacher/latest/checkpoint.pt     # continue the newest run
+    torchrun --nproc-per-node 2 train/teacher.py --device cuda             # data parallel, one GPU per rank
 
 The paper's stage-1 setup: oracle observations (actor) and privileged critic, the reward table with a curriculum on
 the regularisation and penalty terms, early termination, reference state initialisation, asset randomisation only,
 failure-weighted adaptive start sampling. Checkpoints are atomic and hold the networks, optimiser, normalisers,
 sampler, curriculum, env state, RNG and iteration: a resumed run continues bitwise. ``--time-budget-s`` stops a run
-cleanly (checkpoint written) so long training can be split into commands of bounded length.
+cleanly (checkpoint written) so long training can be split into commands of bounded length. A run directory that
+holds a checkpoint is refused unless the run resumes it or ``--overwrite`` is given (:mod:`unitracker.learn.runs`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import torch
 import tyro
 import warp as wp
 
+from unitracker import checks
 from unitracker.env import RewardConfig, TrackingEnv, teacher_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
 from unitracker.learn.curriculum import Curriculum
@@ -32,10 +34,13 @@ from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
 from unitracker.learn.ppo import PPO, PPOConfig
 from unitracker.learn.runs import (
+    RUN_CHECKPOINT,
     RolloutTally,
     budget_exhausted,
     perf_scalars,
+    announce_run_dir,
     plain,
+    prepare_run_dir,
     rank_checkpoint,
     progress,
     start_process,
@@ -49,8 +54,9 @@ from unitracker.motion.library import MotionLibrary
 
 @dataclass(frozen=True)
 class Args:
-    device: str = "cuda"
-    """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device of this process: ``auto`` (the GPU where one is available, else the CPU), ``cpu``,
+    ``cuda`` (the rank's GPU under torchrun)."""
     tf32: bool = True
     """Let the networks' float32 matmuls use TF32 tensor cores on CUDA (no effect on CPUs or on the env)."""
     env_count: int = 4096
@@ -59,10 +65,13 @@ class Args:
     """PPO iterations in total (a resumed run counts from its checkpoint)."""
     seed: int = 0
     """Run seed (rank r uses seed + r)."""
-    run_dir: Path = Path("runs/teacher")
-    """Checkpoint, tensorboard logs and the resolved config go here."""
+    run_dir: Path | None = None
+    """Checkpoint, tensorboard logs and the resolved config go here (``None``: a new ``runs/teacher/<time>``, pointed
+    at by ``runs/teacher/latest``; with ``--resume``, the resumed checkpoint's directory)."""
     resume: Path | None = None
     """Checkpoint to continue from (``checkpoint.pt``: bitwise; ``portable.pt``: same learner, fresh envs)."""
+    overwrite: bool = False
+    """Let this new run replace the checkpoint already in ``--run-dir``."""
     init: Path | None = None
     """Start a new run from the policy and normalisers of a checkpoint (e.g. the shipped ``checkpoints/teacher.pt``,
     which has no optimiser state to resume): fresh optimiser, iteration 0, the curriculum from its start."""
@@ -88,13 +97,27 @@ class Args:
     ppo: PPOConfig = PPOConfig()
     model: ActorCriticConfig = ActorCriticConfig()
     curriculum: Curriculum = Curriculum()
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
+
+
+RUNS_ROOT = Path("runs/teacher")
 
 
 def main(args: Args) -> None:
-    context = start_process(args.device, tf32=args.tf32)
+    device = checks.resolve_device(args.device)
+    checks.require_positive(env_count=args.env_count, iterations=args.iterations, save_every=args.save_every,
+                            eval_clips=args.eval_clips, time_budget_s=args.time_budget_s)
+    checks.require_non_negative(eval_every=args.eval_every, seed_count=args.seed_count)
+    checks.require_file("resume", args.resume)
+    checks.require_file("init", args.init)
+    context = start_process(device, tf32=args.tf32)
     device = context.device
+    run_dir = prepare_run_dir(args.run_dir, root=RUNS_ROOT, resume=args.resume, overwrite=args.overwrite,
+                              context=context)
+    checks.require_writable_dir("run_dir", run_dir)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
-    log = RankZeroLogger(context, args.run_dir / "tensorboard")
+    log = RankZeroLogger(context, run_dir / "tensorboard")
     seed = context.seed(args.seed)
 
     dataset = default_dataset(DatasetConfig(seed_count=args.seed_count, families=args.families, real=args.real,
@@ -135,19 +158,20 @@ def main(args: Args) -> None:
         start_iteration, penalty_scale = checkpoint.iteration, float(checkpoint.extra["penalty_scale"])
         log.print(f"resumed {args.resume} at iteration {start_iteration}")
     env.set_penalty_scale(penalty_scale)
-    args.run_dir.mkdir(parents=True, exist_ok=True)
     if context.is_main:
-        (args.run_dir / "config.json").write_text(json.dumps({"args": plain(args), "env": plain(config)}, indent=1))
+        announce_run_dir(run_dir, overwrite=args.overwrite, defaulted=args.run_dir is None and args.resume is None,
+                         log=log)
+        (run_dir / "config.json").write_text(json.dumps({"args": plain(args), "env": plain(config)}, indent=1))
 
     def save(iteration: int) -> None:
         run_config = {"args": plain(args), "env": plain(config)}
         learner, env_state = ppo.state_dict(), env.state_dict()
-        save_checkpoint(rank_checkpoint(args.run_dir / "checkpoint.pt", context.rank), iteration=iteration,
+        save_checkpoint(rank_checkpoint(run_dir / RUN_CHECKPOINT, context.rank), iteration=iteration,
                         learner=learner, layout=layout, config=run_config,
                         extra={"env": env_state, "penalty_scale": penalty_scale})
         if context.is_main:
             # The same learner without the env arrays (~44 kB per env): small enough to move between machines.
-            save_checkpoint(args.run_dir / "portable.pt", iteration=iteration, learner=learner,
+            save_checkpoint(run_dir / "portable.pt", iteration=iteration, learner=learner,
                             layout=layout, config=run_config,
                             extra={"sampler": env_state["sampler"], "penalty_scale": penalty_scale})
 
@@ -196,4 +220,4 @@ def _changed_fields(before: dict, after: dict) -> list[str]:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -1,6 +1,7 @@
 """The tracking environment (Warp kernels over the Newton simulation) and its configuration."""
 
 from unitracker.env.config import (
+    NOISE_LEVELS,
     ActionConfig,
     EnvConfig,
     ObsConfig,
@@ -13,6 +14,7 @@ from unitracker.env.config import (
 from unitracker.env.tracking_env import TrackingEnv
 
 __all__ = [
+    "NOISE_LEVELS",
     "ActionConfig",
     "EnvConfig",
     "ObsConfig",

@@ -1,4 +1,13 @@
-"""What the training scripts share: checkpoint layouts, the frozen teacher, periodic evaluation, small run helpers."""
+"""What the training scripts share: checkpoint layouts, the frozen teacher, periodic evaluation, run directories,
+small run helpers.
+
+Run directories: a run writes its checkpoints, logs and config into one directory. With no ``--run-dir`` a script
+makes a new one per run, ``<root>/<YYYYmmdd-HHMMSS>`` (local time; ``-2``, ``-3``, ... when two runs start within one
+second), and points ``<root>/latest`` at it (a one-line text file, see :mod:`unitracker.fileio`;
+``<root>/latest/checkpoint.pt`` reads through it), so running one command twice keeps both runs. A resume continues
+in the directory of the checkpoint it resumes. A directory that already holds a checkpoint is refused unless the run
+resumes that checkpoint or ``--overwrite`` says to replace it (:func:`prepare_run_dir`).
+"""
 
 from __future__ import annotations
 
@@ -17,12 +26,16 @@ from unitracker import robot
 from unitracker.learn.distributed import DistributedContext, init_distributed
 
 __all__ = [
+    "RUN_CHECKPOINT",
     "IterationTimes",
     "RolloutTally",
+    "RunDirError",
+    "announce_run_dir",
     "budget_exhausted",
     "load_student",
     "load_teacher",
     "plain",
+    "prepare_run_dir",
     "progress",
     "rank_checkpoint",
     "start_process",
@@ -32,6 +45,80 @@ __all__ = [
     "teacher_layout",
     "train_iteration",
 ]
+
+
+RUN_CHECKPOINT = "checkpoint.pt"
+"""File name of a run's checkpoint in its run directory (rank r > 0: :func:`rank_checkpoint`)."""
+_RUN_STAMP = "%Y%m%d-%H%M%S"
+
+
+class RunDirError(ValueError):
+    """A run directory that a new run must not write into (it holds another run's checkpoint)."""
+
+
+def prepare_run_dir(run_dir: Path | None, *, root: Path, resume: Path | None, overwrite: bool,
+                    context: DistributedContext | None = None) -> Path:
+    """The directory a training run writes into, checked before any expensive work (see the module docstring).
+
+    Args:
+        run_dir: ``--run-dir``; ``None``: the resumed checkpoint's directory, else a new ``<root>/<time>``.
+        root: Where the script's runs go by default (``runs/teacher``, ``runs/student/<ablation>``, ...).
+        resume: ``--resume``: the checkpoint the run continues (``latest`` pointers are followed).
+        overwrite: ``--overwrite``: a new run may replace the checkpoint in ``run_dir``.
+        context: The data-parallel group: every rank gets rank 0's new directory name.
+
+    Returns:
+        The run directory (not created yet).
+
+    Raises:
+        RunDirError: if ``run_dir`` holds a checkpoint that this run neither resumes nor may overwrite, or is a file.
+    """
+    from unitracker.fileio import resolve_latest
+
+    if resume is not None:
+        resume = resolve_latest(resume)
+    if run_dir is None:
+        run_dir = resume.parent if resume is not None else _new_run_dir(root, context)
+    run_dir = resolve_latest(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"--run-dir {run_dir} is a file, not a directory")
+    held = sorted(run_dir.glob("*.pt")) if run_dir.is_dir() else []
+    resumes_here = resume is not None and resume.resolve().parent == run_dir.resolve()
+    if held and not resumes_here and not overwrite:
+        raise RunDirError(f"--run-dir {run_dir} holds the checkpoint of another run ({held[0].name}): pass --resume "
+                          f"{run_dir / RUN_CHECKPOINT} to continue it, --overwrite to replace it, or another --run-dir")
+    return run_dir
+
+
+def announce_run_dir(run_dir: Path, *, overwrite: bool, defaulted: bool, log) -> None:
+    """Create the run directory, say where the run writes (and that it replaces a checkpoint, with ``--overwrite``),
+    and point ``<root>/latest`` at a new default directory. Call on rank 0 once setup has succeeded."""
+    from unitracker.fileio import write_latest
+
+    replaced = sorted(run_dir.glob("*.pt")) if run_dir.is_dir() else []
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if overwrite and replaced:
+        log.print(f"--overwrite: this run replaces {', '.join(p.name for p in replaced)} in {run_dir}")
+    if defaulted:
+        write_latest(run_dir)
+    log.print(f"run directory {run_dir}")
+
+
+def _new_run_dir(root: Path, context: DistributedContext | None) -> Path:
+    """``<root>/<local time>[-k]`` that does not exist yet, the same name on every rank (rank 0 picks it)."""
+    stamp, suffix = int(time.time()), 1
+    while (root / _stamp_name(stamp, suffix)).exists():
+        suffix += 1
+    if context is not None and context.is_distributed:
+        agreed = torch.tensor([stamp, suffix] if context.is_main else [0, 0], dtype=torch.int64, device=context.device)
+        context.all_reduce_sum_(agreed)
+        stamp, suffix = (int(v) for v in agreed.tolist())
+    return root / _stamp_name(stamp, suffix)
+
+
+def _stamp_name(stamp: int, suffix: int) -> str:
+    name = time.strftime(_RUN_STAMP, time.localtime(stamp))
+    return name if suffix == 1 else f"{name}-{suffix}"
 
 
 def teacher_layout(obs_layout) -> dict[str, str]:
@@ -60,12 +147,12 @@ def load_student(path: Path, obs_layout, device: torch.device | str):
 
     The CVAE acts through its prior mean (deterministic); the MLP baseline directly.
     """
-    from unitracker.learn.checkpoint import load_checkpoint
+    from unitracker.learn.checkpoint import CheckpointKind, load_checkpoint, read_checkpoint
     from unitracker.learn.cvae import CVAEConfig
     from unitracker.learn.normalizer import ObsNormalizer
     from unitracker.learn.student import DeployableStudent, MLPStudentConfig, StudentArch, build_student_network
 
-    arch = StudentArch(torch.load(path, map_location="cpu", weights_only=True)["layout"]["arch"])
+    arch = StudentArch(read_checkpoint(path, kind=CheckpointKind.STUDENT)["layout"]["arch"])
     checkpoint = load_checkpoint(path, layout=student_layout(obs_layout, arch), restore_global_rng=False)
     args = checkpoint.config["args"]
     network = build_student_network(
