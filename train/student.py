@@ -214,6 +214,8 @@ def main(args: Args) -> None:
 
         samples = args.dagger.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
+        if (message := tally.invalid_message(iteration + 1)) is not None:
+            print(message, flush=True)
         scalars |= {f"dagger/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, *times)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:

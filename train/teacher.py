@@ -194,6 +194,8 @@ def main(args: Args) -> None:
 
         samples = args.ppo.steps_per_env * env.env_count * context.world_size
         scalars = tally.scalars(samples)
+        if (message := tally.invalid_message(iteration + 1)) is not None:
+            print(message, flush=True)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, *times) | {"curriculum/penalty_scale": penalty_scale}
         if args.eval_every > 0 and (iteration + 1) % args.eval_every == 0:

@@ -182,6 +182,43 @@ def test_nan_envs_reset_alone_and_others_stay_bitwise_clean(env_clips, device):
         np.testing.assert_array_equal(a[key][others], b[key][others], err_msg=key)
 
 
+def test_nonfinite_actions_end_their_envs_alone_and_strict_mode_names_them(env_clips, device):
+    """NaN actions in envs 2 and 4: those envs end as NONFINITE_ACTION, invalid and reset, their previous action
+    observed as zeros (finite); the other envs equal a clean run bitwise. In strict mode the step raises naming them."""
+    poisoned, clean = make_env(env_clips, device), make_env(env_clips, device)
+    for e in (poisoned, clean):
+        run(e, 3)
+    actions = random_actions(3)
+    bad = actions.clone()
+    bad[2, 5], bad[4] = float("nan"), float("inf")
+    from unitracker.learn.runs import RolloutTally
+
+    tally = RolloutTally(poisoned.reward_term_names, torch.device("cpu"))
+    tally.add(poisoned.step(bad)[-1])
+    clean.step(actions)
+    assert tally.scalars(ENV_COUNT)["done/nonfinite_action"] == 2 / ENV_COUNT  # counted, and logged as a line
+    assert "2 nonfinite_action" in tally.invalid_message(1)
+    reasons = poisoned.done_reason.numpy()
+    for i in range(ENV_COUNT):
+        flagged = bool(reasons[i] & DoneReason.NONFINITE_ACTION)
+        assert flagged == (i in (2, 4)), i
+    assert not poisoned.valid[[2, 4]].any() and poisoned.truncated[[2, 4]].all()
+    assert (poisoned.episode_step[[2, 4]] == 0).all()  # reset alone, now
+    for value in (*poisoned.obs.values(), poisoned.reward):
+        assert torch.isfinite(value).all()
+    for e in (poisoned, clean):
+        run(e, 5, start=4)
+    a, b = snapshot(poisoned), snapshot(clean)
+    others = [0, 1, 3, 5]
+    for key in a:
+        np.testing.assert_array_equal(a[key][others], b[key][others], err_msg=key)
+
+    config = teacher_env_config(ENV_COUNT)
+    strict = make_env(env_clips, device, sim=dataclasses.replace(config.sim, strict=True))
+    with pytest.raises(RuntimeError, match=r"env 2: NONFINITE_ACTION.*env 4: NONFINITE_ACTION"):
+        strict.step(bad)
+
+
 def test_same_seed_same_rollout_other_seed_differs(env_clips, device):
     """Two envs with one seed produce bitwise equal rollouts; another sampler seed draws other starts."""
     first, second = make_env(env_clips, device), make_env(env_clips, device)

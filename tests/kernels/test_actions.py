@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from unitracker.kernels.actions import apply_actions
+from unitracker.kernels.actions import apply_actions, check_actions
 from unitracker.kernels.reset import clear_env_buffers
 
 TOLERANCE = 1e-5
@@ -107,3 +107,22 @@ def test_first_steps_after_reset_hold_default_pose(device):
     line.step(action)
     np.testing.assert_allclose(line.target.numpy()[:, 7:], np.tile(line.default_pos, (3, 1)), atol=TOLERANCE)
     np.testing.assert_allclose(line.clipped.numpy(), np.clip(action, -ACTION_CLIP, ACTION_CLIP), atol=TOLERANCE)
+
+
+def test_nonfinite_actions_are_flagged_and_zeroed_per_env(device):
+    """NaN or inf anywhere in an env's action flags that env and zeroes its whole action (the default pose: no
+    ``-clip`` from ``clamp(NaN)``); every other env's action is untouched."""
+    rng = np.random.default_rng(3)
+    action = rng.normal(size=(5, JOINT_COUNT)).astype(np.float32)
+    action[1, 4], action[3, 0], action[3, 9] = np.nan, np.inf, -np.inf
+    line = _Line(5, device, rng)
+    line.action.assign(action)
+    finite = wp.zeros(5, dtype=wp.bool, device=device)
+    check_actions(line.action, finite)
+    np.testing.assert_array_equal(finite.numpy(), [True, False, True, False, True])
+    out = line.action.numpy()
+    np.testing.assert_array_equal(out[[1, 3]], 0.0)
+    np.testing.assert_array_equal(out[[0, 2, 4]], action[[0, 2, 4]])
+    apply_actions(line.wp_default, line.wp_scale, ACTION_CLIP, line.action, line.delay, line.episode_step,
+                  line.line, line.clipped, line.target)
+    np.testing.assert_allclose(line.target.numpy()[1, 7:], line.default_pos, atol=TOLERANCE)

@@ -41,6 +41,9 @@ CASES = {  # name: (conditions, expected bits)
     "before_time_limit": ({"step": CONFIG.max_episode_steps - 1}, R.NONE),
     "nonfinite": ({"nonfinite": True}, R.NONFINITE),
     "overflow": ({"overflow": 4}, R.OVERFLOW),
+    "nonfinite_action": ({"action_nonfinite": True}, R.NONFINITE_ACTION),
+    "fall_and_nonfinite_action": ({"tilt": ("x", FALL_TILT), "action_nonfinite": True},
+                                  R.FALL | R.NONFINITE_ACTION),
     "fall_and_time_limit": ({"tilt": ("y", FALL_TILT), "step": CONFIG.max_episode_steps}, R.FALL | R.TIME_LIMIT),
     "fall_tracking_overflow_clip": ({"tilt": ("x", FALL_TILT), "shift": 0.6, "overflow": 1, "ref_done": True},
                                     R.FALL | R.TRACKING | R.OVERFLOW | R.END_OF_CLIP),
@@ -52,7 +55,7 @@ def _build(cases: dict, rng: np.random.Generator) -> dict:
     pos = rng.normal(size=(e, BODY_COUNT, 3)) + [0.0, 0.0, 0.8]
     yaw = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi, (e, BODY_COUNT)))
     data = {"pos": pos, "quat": yaw, "ref_pos": pos + rng.normal(scale=0.01, size=pos.shape),
-            "finite": np.ones(e, bool), "overflow": np.zeros(e, np.int32), "ref_done": np.zeros(e, bool),
+            "finite": np.ones(e, bool), "action_finite": np.ones(e, bool), "overflow": np.zeros(e, np.int32), "ref_done": np.zeros(e, bool),
             "step": np.full(e, 3, np.int32)}
     axes = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0], "z": [0.0, 0.0, 1.0]}
     for i, (conditions, _) in enumerate(cases.values()):
@@ -71,6 +74,7 @@ def _build(cases: dict, rng: np.random.Generator) -> dict:
         if conditions.get("nonfinite"):
             data["finite"][i] = False
             data["pos"][i] = np.nan
+        data["action_finite"][i] = not conditions.get("action_nonfinite", False)
         data["overflow"][i] = conditions.get("overflow", 0)
         data["ref_done"][i] = conditions.get("ref_done", False)
         data["step"][i] = conditions.get("step", 3)
@@ -92,6 +96,7 @@ def _run(data: dict, device, config: TerminationConfig = CONFIG) -> dict:
     for name in ("terminated", "truncated", "valid", "reset"):
         out[name] = wp.zeros(e, dtype=wp.bool, device=device)
     update_terminations(wp.array(KEYPOINTS.astype(np.int32), device=device), config, state,
+                        wp.array(data["action_finite"], dtype=wp.bool, device=device),
                         wp.array(data["overflow"], dtype=wp.int32, device=device),
                         wp.array(data["step"], dtype=wp.int32, device=device), reference, out["distance"],
                         out["reason"], out["terminated"], out["truncated"], out["valid"], out["reset"])
@@ -116,12 +121,13 @@ def test_flags_follow_the_bits(batch, device):
     out = _run(batch, device)
     reason = out["reason"]
     failed = (reason & int(R.FALL | R.TRACKING)) != 0
-    invalid = (reason & int(R.NONFINITE | R.OVERFLOW)) != 0
+    invalid = (reason & int(R.NONFINITE_ACTION | R.NONFINITE | R.OVERFLOW)) != 0
     np.testing.assert_array_equal(out["terminated"], failed & ~invalid)
     np.testing.assert_array_equal(out["truncated"], (reason != 0) & ~(failed & ~invalid))
     np.testing.assert_array_equal(out["valid"], ~invalid)
     np.testing.assert_array_equal(out["reset"], reason != 0)
-    assert int(FAILURE_BITS) == int(R.FALL | R.TRACKING) and int(INVALID_BITS) == int(R.NONFINITE | R.OVERFLOW)
+    assert int(FAILURE_BITS) == int(R.FALL | R.TRACKING) and int(INVALID_BITS) == int(R.NONFINITE_ACTION | R.NONFINITE
+                                                                                       | R.OVERFLOW)
 
 
 def test_flags_of_named_cases(batch, device):
@@ -135,6 +141,7 @@ def test_flags_of_named_cases(batch, device):
         "time_limit": (False, True, True, True),
         "end_of_clip": (False, True, True, True),
         "nonfinite": (False, True, False, True),
+        "fall_and_nonfinite_action": (False, True, False, True),
         "fall_tracking_overflow_clip": (False, True, False, True),
     }
     for name, flags in expect.items():

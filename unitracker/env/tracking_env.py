@@ -2,7 +2,8 @@
 
 One control step, recorded once as a graph and replayed:
 
-1. actions -> PD targets (delay line), torque noise and pushes (dynamics randomisation);
+1. non-finite actions flagged and zeroed, actions -> PD targets (delay line), torque noise and pushes (dynamics
+   randomisation);
 2. ``decimation`` physics substeps with overflow accounting (:class:`unitracker.sim.Simulator`);
 3. episode counters, motion time + dt, the reference window at the new time;
 4. robot state (link-origin velocities, finite guard), done reasons, rewards;
@@ -29,12 +30,14 @@ from unitracker.kernels import reset as reset_k
 from unitracker.kernels.reference import ReferenceBuffers, advance_reference_time, update_reference
 from unitracker.kernels.rewards import REWARD_TERM_NAMES, reward_sigmas, reward_weights, update_rewards
 from unitracker.kernels.state import RobotState, update_robot_state
-from unitracker.kernels.terminations import DoneReason, update_terminations
+from unitracker.kernels.terminations import INVALID_BITS, DoneReason, update_terminations
 from unitracker.motion.library import MotionLibrary
 from unitracker.motion.sampler import MotionSampler
 from unitracker.sim import Simulator
 
 __all__ = ["TrackingEnv"]
+
+_NAMED_ENVS = 8  # envs a strict-mode error names
 
 
 class TrackingEnv:
@@ -84,6 +87,7 @@ class TrackingEnv:
 
         j, e = self.joint_count, n
         self._action = wp.zeros((e, j), dtype=float, device=d)
+        self._action_finite = wp.ones(e, dtype=wp.bool, device=d)
         self._clipped_action = wp.zeros((e, j), dtype=float, device=d)
         self._last_action = wp.zeros((e, j), dtype=float, device=d)
         self._action_line = wp.zeros((e, config.action.max_delay_steps + 1, j), dtype=float, device=d)
@@ -156,6 +160,7 @@ class TrackingEnv:
         c = self.config
 
         def actions():
+            actions_k.check_actions(self._action, self._action_finite)
             actions_k.apply_actions(self._default_pos, self._action_scale, c.action.clip, self._action,
                                     self._action_delay, self._episode_step, self._action_line,
                                     self._clipped_action, self._joint_target_q)
@@ -169,7 +174,8 @@ class TrackingEnv:
 
         def dones_and_rewards():
             update_robot_state(self.sim.model, self.sim.state, self.env_count, self.body_count, self.robot)
-            update_terminations(self._keypoint_index, c.termination, self.robot, self.sim.overflow,
+            update_terminations(self._keypoint_index, c.termination, self.robot, self._action_finite,
+                                self.sim.overflow,
                                 self._episode_step, self.reference, self._keypoint_distance, self._done_reason,
                                 self._terminated, self._truncated, self._valid, self._reset_mask)
             update_rewards(self._reward_weight, self._reward_sigma, self._curriculum, self._keypoint_index,
@@ -252,7 +258,8 @@ class TrackingEnv:
             ``reward_terms``, ``keypoint_distance`` and ``terminal_obs``.
 
         Raises:
-            RuntimeError: in strict mode (``SimConfig.strict``), when an env overflowed or went non-finite.
+            RuntimeError: in strict mode (``SimConfig.strict``), when an env overflowed, went non-finite or was given
+                a non-finite action (naming the envs and their reasons).
         """
         if actions is not None:
             self.action.copy_(actions)
@@ -270,10 +277,12 @@ class TrackingEnv:
 
     def _raise_on_invalid(self) -> None:
         reasons = self._done_reason.numpy()
-        bad = np.flatnonzero(reasons & int(DoneReason.NONFINITE | DoneReason.OVERFLOW))
+        bad = np.flatnonzero(reasons & int(INVALID_BITS))
         if bad.size:
-            raise RuntimeError(f"{bad.size} envs invalid this step (first {bad[:8].tolist()}, reasons "
-                               f"{[str(DoneReason(int(r))) for r in reasons[bad[:8]]]})")
+            named = ", ".join(f"env {i}: {(DoneReason(int(reasons[i])) & DoneReason(int(INVALID_BITS))).name}"
+                              for i in bad[:_NAMED_ENVS])
+            more = ", ..." if bad.size > _NAMED_ENVS else ""
+            raise RuntimeError(f"{bad.size} envs invalid this step ({named}{more})")
 
     def reset(self):
         """Reset every env (new starts from the sampler) and return the observations."""

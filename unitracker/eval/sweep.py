@@ -20,7 +20,7 @@ from unitracker.kernels.terminations import DoneReason, failure_name
 
 __all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
 
-_INVALID = int(DoneReason.NONFINITE | DoneReason.OVERFLOW)
+_INVALID = int(DoneReason.NONFINITE_ACTION | DoneReason.NONFINITE | DoneReason.OVERFLOW)
 
 Policy = Callable[[dict], "object"]
 """Maps the env's observation dict to actions, a [E, 23] torch tensor."""

@@ -3,15 +3,47 @@
 ``target_q[j] = default_pos[j] + scale[j] · clip(a_{t - delay}[j], -clip, clip)`` for the 23 actuated joints. What
 the policy observes as its previous action, and what the action-rate term compares, is the clipped action it
 commanded, ``clip(a_t)``: a deployed policy knows what it sent, not when the motors took it.
+
+A non-finite action entry would pass the clip as a bound (``clamp(NaN)`` is ``-clip``) and look like a valid command:
+:func:`check_actions` first replaces the whole action of such an env by zeros (the default pose) and flags it, and the
+env ends its episode as ``DoneReason.NONFINITE_ACTION``, an invalid transition.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["apply_actions"]
+__all__ = ["apply_actions", "check_actions"]
 
 ROOT_COORD_COUNT = 7
+
+
+@wp.kernel
+def _check_actions(
+    # In/out:
+    action_inout: wp.array2d[float],
+    # Out:
+    action_finite_out: wp.array[wp.bool],
+):
+    env = wp.tid()
+    finite = bool(True)
+    for j in range(action_inout.shape[1]):
+        if not wp.isfinite(action_inout[env, j]):
+            finite = False
+    if not finite:
+        for j in range(action_inout.shape[1]):
+            action_inout[env, j] = 0.0
+    action_finite_out[env] = finite
+
+
+def check_actions(action: wp.array, action_finite: wp.array) -> None:
+    """Flag each env whose action holds a non-finite entry, and zero that env's whole action.
+
+    Args:
+        action: Policy actions of this step, shape [E, 23] (written by torch); non-finite rows are zeroed in place.
+        action_finite: Out: whether the env's action was finite, shape [E], bool.
+    """
+    wp.launch(_check_actions, dim=action.shape[0], inputs=[action], outputs=[action_finite], device=action.device)
 
 
 @wp.kernel

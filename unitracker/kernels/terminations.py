@@ -1,8 +1,8 @@
 """Episode ends as a per-env bitmask of done reasons.
 
 Failures (``FALL``, ``TRACKING``) are terminations; ``END_OF_CLIP`` and ``TIME_LIMIT`` are time-outs (truncations,
-bootstrapped by the learner); ``NONFINITE`` and ``OVERFLOW`` end the episode too but mark the transition invalid
-(masked out of learning), and the env is reset alone.
+bootstrapped by the learner); ``NONFINITE_ACTION``, ``NONFINITE`` and ``OVERFLOW`` end the episode too but mark the
+transition invalid (masked out of learning), and the env is reset alone.
 """
 
 from __future__ import annotations
@@ -32,14 +32,18 @@ class DoneReason(enum.IntFlag):
     """The joint state is not finite (the solver diverged): invalid transition."""
     OVERFLOW = 32
     """The solver's contact or constraint capacity overflowed during the step: invalid transition."""
+    NONFINITE_ACTION = 64
+    """The policy's action held a non-finite entry (it was replaced by zeros, the default pose, before it reached the
+    PD targets, the delay line and the observed previous action): invalid transition."""
 
 
-_BY_SEVERITY = (DoneReason.NONFINITE, DoneReason.OVERFLOW, DoneReason.FALL, DoneReason.TRACKING)
+_BY_SEVERITY = (DoneReason.NONFINITE_ACTION, DoneReason.NONFINITE, DoneReason.OVERFLOW, DoneReason.FALL,
+                DoneReason.TRACKING)
 
 
 def failure_name(reason: int) -> str:
-    """The failure of a done-reason bitmask as a lower-case name, the most severe first (``"nonfinite"``,
-    ``"overflow"``, ``"fall"``, ``"tracking"``), or ``""`` for a time-out."""
+    """The failure of a done-reason bitmask as a lower-case name, the most severe first (``"nonfinite_action"``,
+    ``"nonfinite"``, ``"overflow"``, ``"fall"``, ``"tracking"``), or ``""`` for a time-out."""
     return next((bit.name.lower() for bit in _BY_SEVERITY if reason & bit), "")
 
 
@@ -49,9 +53,10 @@ _END_OF_CLIP = wp.constant(int(DoneReason.END_OF_CLIP))
 _TIME_LIMIT = wp.constant(int(DoneReason.TIME_LIMIT))
 _NONFINITE = wp.constant(int(DoneReason.NONFINITE))
 _OVERFLOW = wp.constant(int(DoneReason.OVERFLOW))
+_NONFINITE_ACTION = wp.constant(int(DoneReason.NONFINITE_ACTION))
 FAILURE_BITS = wp.constant(int(DoneReason.FALL | DoneReason.TRACKING))
 """Bits that make an episode a failure."""
-INVALID_BITS = wp.constant(int(DoneReason.NONFINITE | DoneReason.OVERFLOW))
+INVALID_BITS = wp.constant(int(DoneReason.NONFINITE_ACTION | DoneReason.NONFINITE | DoneReason.OVERFLOW))
 """Bits that make a transition invalid."""
 
 
@@ -64,6 +69,7 @@ def _terminations(
     max_episode_steps: int,
     early_termination: bool,
     # In:
+    action_finite_in: wp.array[wp.bool],
     finite_in: wp.array[wp.bool],
     overflow_in: wp.array[wp.int32],
     episode_step_in: wp.array[wp.int32],
@@ -98,6 +104,8 @@ def _terminations(
                 reason = reason | _TRACKING
     if overflow_in[env] != 0:
         reason = reason | _OVERFLOW
+    if not action_finite_in[env]:
+        reason = reason | _NONFINITE_ACTION
     if ref_done_in[env]:
         reason = reason | _END_OF_CLIP
     if episode_step_in[env] >= max_episode_steps:
@@ -112,7 +120,8 @@ def _terminations(
 
 
 def update_terminations(
-    keypoint_index: wp.array, config, robot, overflow: wp.array, episode_step: wp.array, reference,
+    keypoint_index: wp.array, config, robot, action_finite: wp.array, overflow: wp.array, episode_step: wp.array,
+    reference,
     keypoint_distance: wp.array, done_reason: wp.array, terminated: wp.array, truncated: wp.array,
     valid: wp.array, reset: wp.array,
 ) -> None:
@@ -122,6 +131,8 @@ def update_terminations(
         keypoint_index: Body index of each tracked keypoint, shape [14], int32.
         config: :class:`unitracker.env.config.TerminationConfig`.
         robot: :class:`unitracker.kernels.state.RobotState` (``finite`` and world-frame link poses).
+        action_finite: Whether the policy's action of this step was finite, shape [E], bool
+            (:func:`unitracker.kernels.actions.check_actions`).
         overflow: Solver overflow bits of the last control step, shape [E].
         episode_step: Control steps since reset (after this step), shape [E].
         reference: :class:`unitracker.kernels.reference.ReferenceBuffers` (frame 0 is now).
@@ -135,7 +146,7 @@ def update_terminations(
     wp.launch(
         _terminations, dim=done_reason.shape[0],
         inputs=[keypoint_index, config.gravity_xy_limit, config.keypoint_distance_limit, config.max_episode_steps,
-                config.early_termination, robot.finite, overflow, episode_step, reference.ref_done,
+                config.early_termination, action_finite, robot.finite, overflow, episode_step, reference.ref_done,
                 robot.body_pos_w, robot.body_quat_w, reference.ref_body_pos_w],
         outputs=[keypoint_distance, done_reason, terminated, truncated, valid, reset], device=done_reason.device,
     )

@@ -244,12 +244,15 @@ class RolloutTally:
     """Sums over one rollout of every reward term and done reason (all envs and steps, kept on the device)."""
 
     def __init__(self, term_names: tuple[str, ...], device: torch.device):
-        from unitracker.kernels.terminations import DoneReason
+        from unitracker.kernels.terminations import INVALID_BITS, DoneReason
 
         self.term_names = term_names
         self.reasons = [reason for reason in DoneReason if reason != DoneReason.NONE]
+        self.invalid = [reason for reason in self.reasons if reason & int(INVALID_BITS)]
         self.terms = torch.zeros(len(term_names), device=device)
         self.dones = torch.zeros(len(self.reasons), device=device)
+        self.invalid_counts: dict[str, int] = {}
+        """Ends of the last counted rollout by each invalid done reason (non-finite action or state, overflow)."""
 
     def add(self, info: dict) -> None:
         """Count one env step (``info`` of :meth:`unitracker.env.TrackingEnv.step`)."""
@@ -259,10 +262,21 @@ class RolloutTally:
     def scalars(self, samples: int) -> dict[str, float]:
         """Per-sample means as ``reward/<term>`` and ``done/<reason>`` (one host sync), then start afresh."""
         out = {f"reward/{n}": v / samples for n, v in zip(self.term_names, self.terms.tolist())}
-        out |= {f"done/{r.name.lower()}": v / samples for r, v in zip(self.reasons, self.dones.tolist())}
+        counts = self.dones.tolist()
+        out |= {f"done/{r.name.lower()}": v / samples for r, v in zip(self.reasons, counts)}
+        self.invalid_counts = {r.name.lower(): int(v) for r, v in zip(self.reasons, counts) if r in self.invalid and v}
         self.terms.zero_()
         self.dones.zero_()
         return out
+
+
+    def invalid_message(self, iteration: int) -> str | None:
+        """A line for the log when the last counted rollout held invalid transitions (else None)."""
+        if not self.invalid_counts:
+            return None
+        counts = ", ".join(f"{count} {name}" for name, count in self.invalid_counts.items())
+        return (f"iteration {iteration}: invalid env steps ({counts}) on this process: those envs were reset alone and "
+                "their transitions left out of learning")
 
 
 def rank_checkpoint(path: Path, rank: int) -> Path:
