@@ -60,3 +60,27 @@ def test_a_diverged_clip_ends_nonfinite_with_finite_metrics(env_clips, device):
     pooled = summarize([steady, diverged])
     assert all(math.isfinite(v) for v in (diverged.mpkpe_mm, diverged.vel_dist, diverged.acc_dist, pooled.mpkpe_mm,
                                           pooled.vel_dist, pooled.acc_dist))
+
+
+FAR_M = 1.0e6
+SAME_SCORE_MM = 1e-3  # float32 rounding of the anchored clip (measured: 2e-8 mm); unanchored, tens of mm
+
+
+def test_a_clip_far_from_the_origin_scores_as_at_the_origin(env_clips, device):
+    """The same clip shifted by 1e6 m in x (float32 steps of 6 cm there) plays and scores as the unshifted one: the
+    library anchors each clip at its start in float64 before the float32 cast."""
+    import dataclasses
+
+    import numpy as np
+
+    clip = env_clips[0]
+    far = dataclasses.replace(clip, name="test/far", body_pos_w=clip.body_pos_w + np.array([FAR_M, 0.0, 0.0]))
+    library = MotionLibrary.from_clips([clip, far], device=device)
+    np.testing.assert_allclose(library.clip(1).body_pos_w, far.body_pos_w, rtol=0.0, atol=1e-6)  # anchor added back
+    env = TrackingEnv(evaluation_config(teacher_env_config(2, gain_scale=10.0), 2, max_frames=200), library,
+                      device=device)
+    near, shifted = sweep(env, [0, 1], reference_replay_policy(env))
+    assert near.success and shifted.success
+    assert shifted.mpkpe_mm == pytest.approx(near.mpkpe_mm, abs=SAME_SCORE_MM)
+    assert shifted.acc_dist == pytest.approx(near.acc_dist, rel=1e-6)
+    assert shifted.root_drift_m == pytest.approx(near.root_drift_m, abs=SAME_SCORE_MM / 1000.0)

@@ -13,7 +13,9 @@ class EnvRecorder:
     """An ``on_step`` hook for :func:`unitracker.eval.sweep.sweep` that records the first envs of the first batch.
 
     Each call appends one frame: the simulated link poses of envs ``0 .. robot_count - 1`` and the reference frame 0
-    of the same envs as translucent ghosts. :meth:`close` writes the file.
+    of the same envs as translucent ghosts. :meth:`close` writes the file. Both are in the env's frame, where each
+    clip starts at the origin horizontally (:mod:`unitracker.motion.library` anchors it), so a clip recorded far from
+    the origin is drawn beside the others, not kilometres away; ``env.library.clip_anchor`` holds the offsets.
     """
 
     def __init__(self, path: Path, robot_count: int, labels: list[str], *, fps: float = 50.0):

@@ -4,6 +4,13 @@ Frames of all clips are stacked along one axis, clip after clip (frame-major wit
 global frames ``clip_start[c] .. clip_start[c] + clip_frame_count[c] - 1``. Kernels address a frame as
 ``clip_start[c] + local_frame`` with ``local_frame`` clamped to the clip (see
 :func:`unitracker.kernels.math.frame_blend`), so no lookup ever reads a neighbouring clip.
+
+Anchoring: float32 resolves about 7 significant digits, so a clip recorded far from the origin (x = 1e6 m: steps of
+6 cm) would lose its shape in the cast. Each clip is moved, in float64 before the cast, so that its root starts at
+the origin horizontally: ``body_pos_w - clip_anchor[c]`` with ``clip_anchor[c] = (x_0, y_0, 0)`` of its root's first
+frame (heights and orientations are kept). The env resets the robot onto this reference, so everything it measures
+(world-frame MPKPE included) is unchanged for a clip that starts at the origin and does not depend on where a clip
+was recorded. :meth:`MotionLibrary.clip` adds the anchor back for exports that want the clip's own coordinates.
 """
 
 from __future__ import annotations
@@ -68,12 +75,18 @@ class MotionLibrary:
             world frame.
         body_lin_vel_w: Link-origin linear velocities [m/s], shape [frame_count, 30] of vec3, world frame.
         body_ang_vel_w: Link angular velocities [rad/s], shape [frame_count, 30] of vec3, world frame.
+        clip_anchor: Where each clip's anchored frame sits in its own coordinates [m], shape [clip_count, 3], float64,
+            on the host (see the module docstring); ``body_pos_w`` is relative to it.
     """
 
-    def __init__(self, clip_names: tuple[str, ...], device: wp.Device, arrays: dict[str, wp.array]):
-        """Wrap already packed arrays; use :meth:`from_clips` to build a library."""
+    def __init__(self, clip_names: tuple[str, ...], device: wp.Device, arrays: dict[str, wp.array],
+                 clip_anchor: np.ndarray | None = None):
+        """Wrap already packed arrays (their positions relative to ``clip_anchor``, default zeros); use
+        :meth:`from_clips` to build a library."""
         self.clip_names = clip_names
         self.device = device
+        self.clip_anchor = np.zeros((len(clip_names), 3)) if clip_anchor is None else \
+            np.asarray(clip_anchor, np.float64)
         self.clip_start: wp.array = arrays["clip_start"]
         self.clip_frame_count: wp.array = arrays["clip_frame_count"]
         self.clip_fps: wp.array = arrays["clip_fps"]
@@ -89,8 +102,8 @@ class MotionLibrary:
     def from_clips(cls, clips: Sequence[MotionClip], *, device: str | wp.Device | None = None) -> MotionLibrary:
         """Pack clips, in the given order, into arrays on ``device``.
 
-        Quaternions are renormalised in float64 before the cast to float32 (they must already be unit to 1e-3);
-        nothing else is changed: clips keep their own frame rate.
+        Quaternions are renormalised and positions anchored (the module docstring) in float64 before the cast to
+        float32 (quaternions must already be unit to 1e-3); nothing else is changed: clips keep their own frame rate.
 
         Raises:
             ValueError: for an empty list, a repeated clip name, or a clip with wrong names, shapes, fps,
@@ -110,6 +123,7 @@ class MotionLibrary:
         fps = np.array([clip.fps for clip in clips], dtype=np.float64)
         starts = np.concatenate([[0], np.cumsum(frame_counts)[:-1]]).astype(np.int32)
         quat = np.concatenate([clip.body_quat_w for clip in clips]).astype(np.float64)
+        anchor = np.array([[*np.asarray(clip.body_pos_w, np.float64)[0, 0, :2], 0.0] for clip in clips])
         host = {
             "clip_start": starts,
             "clip_frame_count": frame_counts,
@@ -117,7 +131,8 @@ class MotionLibrary:
             "clip_duration": ((frame_counts - 1) / fps).astype(np.float32),
             "joint_pos": np.concatenate([clip.joint_pos for clip in clips]),
             "joint_vel": np.concatenate([clip.joint_vel for clip in clips]),
-            "body_pos_w": np.concatenate([clip.body_pos_w for clip in clips]),
+            "body_pos_w": np.concatenate([np.asarray(clip.body_pos_w, np.float64) - clip_anchor
+                                          for clip, clip_anchor in zip(clips, anchor)]),
             "body_quat_w": quat / np.linalg.norm(quat, axis=-1, keepdims=True),
             "body_lin_vel_w": np.concatenate([clip.body_lin_vel_w for clip in clips]),
             "body_ang_vel_w": np.concatenate([clip.body_ang_vel_w for clip in clips]),
@@ -129,7 +144,7 @@ class MotionLibrary:
         for name, value in host.items():
             value = np.ascontiguousarray(value, dtype=np.int32 if dtypes[name] is wp.int32 else np.float32)
             arrays[name] = wp.array(value, dtype=dtypes[name], device=device)
-        return cls(names, device, arrays)
+        return cls(names, device, arrays, anchor)
 
     # Sizes ----------------------------------------------------------------------------------------------------
 
@@ -165,10 +180,12 @@ class MotionLibrary:
             raise KeyError(f"no clip named {name!r} in the motion library") from None
 
     def clip(self, index: int) -> MotionClip:
-        """Clip ``index`` read back from the device (float32 values, as the kernels see them)."""
+        """Clip ``index`` read back from the device (float32 values, as the kernels see them), in its own coordinates:
+        positions in float64 with the anchor added back."""
         start = int(self.clip_start.numpy()[index])
         stop = start + int(self.clip_frame_count.numpy()[index])
         frames = {name: getattr(self, name)[start:stop].numpy().copy() for name in FRAME_FIELDS}
+        frames["body_pos_w"] = frames["body_pos_w"].astype(np.float64) + self.clip_anchor[index]
         return MotionClip(name=self.clip_names[index], fps=float(self.clip_fps.numpy()[index]),
                           source="motion library", **frames)
 
