@@ -23,6 +23,7 @@ from pathlib import Path
 import tyro
 
 import adapt
+from unitracker import checks
 from unitracker.eval.curves import finite_series, read_scalars
 from unitracker.eval.figures import save_figure
 
@@ -41,6 +42,8 @@ class Args:
     """Run both trainings first (``--adapt.*`` flags; run directories ``--adapt-dir`` and ``--scratch-dir``)."""
     adapt: adapt.Args = adapt.Args()
     """Settings of both trainings with ``--train`` (``run_dir`` and ``from_scratch`` are set per run)."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def curves(series: dict[str, dict[int, float]], tag: str) -> tuple[list[int], list[float], list[float]]:
@@ -76,6 +79,7 @@ def plot(path: Path, runs: dict[str, dict[str, dict[int, float]]], title: str) -
 
 
 def main(args: Args) -> None:
+    checks.require_writable_file("out", args.out)
     if args.train:
         adapt.main(dataclasses.replace(args.adapt, run_dir=args.adapt_dir, from_scratch=False))
         adapt.main(dataclasses.replace(args.adapt, run_dir=args.scratch_dir, from_scratch=True))
@@ -98,4 +102,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

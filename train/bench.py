@@ -49,14 +49,15 @@ import numpy as np
 import tyro
 import warp as wp
 
+from unitracker import checks
 from unitracker.learn.ppo import PPOConfig
 from unitracker.sim import SimConfig, Simulator
 
 
 @dataclass(frozen=True)
 class Args:
-    device: str = "cuda"
-    """Warp device (``cpu``, ``cuda`` or ``cuda:N``)."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device: ``auto`` (the GPU where one is available, else the CPU), ``cpu``, ``cuda``."""
     num_envs: tuple[int, ...] = (1024, 4096, 8192, 16384)
     """World counts to measure, one simulator (and env) each."""
     mode: Literal["physics", "env", "reference", "ppo"] = "physics"
@@ -86,6 +87,8 @@ class Args:
     replayed from CUDA graphs)."""
     sim: SimConfig = SimConfig()
     """Physics settings (``world_count`` is overridden by ``num_envs``)."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def _used_mb(device) -> float | None:
@@ -504,6 +507,12 @@ def _ppo_rows(r: dict, args: Args) -> list[str]:
 
 
 def main(args: Args) -> None:
+    args = dataclasses.replace(args, device=checks.resolve_device(args.device))
+    checks.require_positive(steps=args.steps, iterations=args.iterations, future_count=args.future_count,
+                            gain_scale=args.gain_scale, num_envs=min(args.num_envs, default=0))
+    checks.require_non_negative(warmup_steps=args.warmup_steps, profile_steps=args.profile_steps,
+                                seed_count=args.seed_count)
+    checks.require_file("policy", args.policy)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
     wp.init()
     device = wp.get_device(args.device)
@@ -542,4 +551,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -15,6 +15,7 @@ or fails.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 import tyro
 
-from unitracker import robot
+from unitracker import checks, robot
 from unitracker.motion.generator import generate_default_clips
 from unitracker.retarget.kinematics import TorchG1Kinematics
 from unitracker.retarget.optimize import FPS, RetargetConfig, align_ground, g1_targets, retarget
@@ -31,8 +32,8 @@ from unitracker.retarget.optimize import FPS, RetargetConfig, align_ground, g1_t
 
 @dataclass(frozen=True)
 class Args:
-    device: str = "cuda"
-    """Torch device of the optimisation."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device: ``auto`` (the GPU where one is available, else the CPU), ``cpu``, ``cuda``."""
     batch_sizes: tuple[int, ...] = (8, 32, 128, 512)
     """Sequences optimised together, one timed batch each."""
     duration_s: float = 8.0
@@ -42,6 +43,8 @@ class Args:
     threads: int | None = None
     """Torch CPU threads (None keeps torch's choice)."""
     config: RetargetConfig = RetargetConfig()
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def _sync(device: torch.device) -> None:
@@ -50,6 +53,9 @@ def _sync(device: torch.device) -> None:
 
 
 def main(args: Args) -> None:
+    args = dataclasses.replace(args, device=checks.resolve_device(args.device))
+    checks.require_positive(batch_sizes=min(args.batch_sizes, default=0), duration_s=args.duration_s,
+                            seed_count=args.seed_count, threads=args.threads)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -91,4 +97,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import tyro
 
+from unitracker import checks
 from unitracker.eval.compare import compare, format_comparison, read_report
 
 
@@ -32,9 +33,13 @@ class Args:
     """Column names of the two."""
     out: Path | None = None
     """Also write the Markdown here."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def main(args: Args) -> None:
+    if args.out is not None:
+        checks.require_writable_file("out", args.out)
     try:
         comparison = compare(read_report(args.base), read_report(args.other))
     except (FileNotFoundError, ValueError) as error:
@@ -51,4 +56,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -20,6 +20,7 @@ The last line printed is JSON: ``{"policy", "newton": {...}, "pd_replay": {...},
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -31,6 +32,8 @@ from typing import Literal
 import torch
 import tyro
 import warp as wp
+
+from unitracker import checks
 
 import export as export_script  # the sibling scripts: train/ is on the path when a script runs
 import sim2sim as sim2sim_script
@@ -46,8 +49,8 @@ class Args:
     """Which split of the embedded dataset."""
     clip_count: int | None = None
     """Play only the first clips of the split."""
-    device: str = "cpu"
-    """Warp and torch device of the Newton part."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device: ``auto`` (the GPU where one is available, else the CPU), ``cpu``, ``cuda``."""
     env_count: int = 64
     """Envs stepped together in Newton; clips are played in batches of this size."""
     seed_count: int = 25
@@ -62,6 +65,8 @@ class Args:
     """Clips recorded into the USD rollout (0: none)."""
     out_dir: Path = Path("out/demo")
     """Where everything is written."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def shipped_checkpoint() -> Path:
@@ -80,6 +85,11 @@ def is_deployable(checkpoint: Path) -> bool:
 
 
 def main(args: Args) -> None:
+    args = dataclasses.replace(args, device=checks.resolve_device(args.device))
+    checks.require_positive(env_count=args.env_count, clip_count=args.clip_count)
+    checks.require_non_negative(seed_count=args.seed_count, usd_robots=args.usd_robots)
+    checks.require_file("checkpoint", args.checkpoint)
+    checks.require_writable_dir("out_dir", args.out_dir)
     if args.mujoco and args.video:
         from unitracker.eval.offscreen import prefer_egl
 
@@ -157,4 +167,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -24,6 +24,8 @@ import numpy as np
 import torch
 import tyro
 
+from unitracker import checks
+
 
 @dataclass(frozen=True)
 class Args:
@@ -55,6 +57,8 @@ class Args:
     """Largest accepted absolute difference of the check."""
     seed: int = 0
     """Seed of the random MLP and the check's observations."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def load_module(path: Path) -> torch.nn.Module:
@@ -91,6 +95,12 @@ def random_mlp(obs_size: int, hidden: tuple[int, ...], joint_count: int, seed: i
 
 
 def main(args: Args) -> None:
+    checks.require_positive(history_length=args.history_length, future_count=args.future_count,
+                            gain_scale=args.gain_scale, action_scale_multiplier=args.action_scale_multiplier,
+                            action_clip=args.action_clip, check_count=args.check_count, tolerance=args.tolerance)
+    checks.require_file("checkpoint", args.checkpoint)
+    checks.require_file("module", args.module)
+    checks.require_writable_file("out", args.out)
     from unitracker import robot
     from unitracker.env.config import student_env_config, trained_env_config
     from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx, parity_error
@@ -135,4 +145,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import tyro
 
+from unitracker import checks
+
 
 @dataclass(frozen=True)
 class Args:
@@ -45,6 +47,8 @@ class Args:
     """Where ``paths.png`` and ``paths.json`` go."""
     threads: int = 1
     """onnxruntime intra-op threads."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 @dataclass(frozen=True)
@@ -137,6 +141,11 @@ def plot_paths(paths: list[RootPath], path: Path) -> None:
 
 
 def main(args: Args) -> None:
+    checks.require_positive(threads=args.threads)
+    checks.require_non_negative(seed_count=args.seed_count)
+    for policy in args.policies:
+        checks.require_file("policies", policy)
+    checks.require_writable_dir("out_dir", args.out_dir)
     from unitracker.eval.mujoco_sim import MujocoSimConfig, MujocoTracker, check_clip
     from unitracker.export.onnx import PolicyFileError, load_policy_onnx
 
@@ -197,4 +206,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -9,12 +9,14 @@ penalty curriculum, samples/s); a tag the run lacks is left out.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import tyro
 
+from unitracker import checks
 from unitracker.eval.curves import CURVE_PANELS, finite_series, plot_curves, read_scalars
 
 
@@ -29,9 +31,18 @@ class Args:
     smooth: int = 10
     """Trailing moving-average width over per-iteration curves."""
     title: str | None = None
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def main(args: Args) -> None:
+    from unitracker.fileio import resolve_latest
+
+    checks.require_positive(smooth=args.smooth)
+    args = dataclasses.replace(args, run_dir=resolve_latest(args.run_dir))
+    if not args.run_dir.is_dir():
+        raise checks.UsageError(f"{args.run_dir} is not a run directory")
+    checks.require_writable_file("out", args.out or args.run_dir / "curves.png")
     panels = tuple((tag, tag) for tag in args.tags) or CURVE_PANELS
     series = read_scalars(args.run_dir, tuple(tag for tag, _ in panels))
     out = args.out or args.run_dir / "curves.png"
@@ -45,4 +56,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

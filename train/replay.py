@@ -12,6 +12,7 @@ reference as a ghost.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -23,13 +24,15 @@ from typing import Literal
 import tyro
 import warp as wp
 
+from unitracker import checks
+
 
 @dataclass(frozen=True)
 class Args:
     split: Literal["train", "test"] = "test"
     """Which split of the default dataset to replay."""
-    device: str = "cpu"
-    """Warp device."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device: ``auto`` (the GPU where one is available, else the CPU), ``cpu``, ``cuda``."""
     env_count: int = 64
     """Envs (G1 worlds) stepped together; clips are played in batches of this size."""
     seed_count: int = 25
@@ -44,9 +47,16 @@ class Args:
     """Clips recorded into the USD file."""
     gain_scale: float = 1.0
     """Multiplier on the robot table's PD gains (1: the real G1's; plain PD at these gains cannot balance it)."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def main(args: Args) -> None:
+    args = dataclasses.replace(args, device=checks.resolve_device(args.device))
+    checks.require_positive(env_count=args.env_count, gain_scale=args.gain_scale)
+    checks.require_non_negative(seed_count=args.seed_count, usd_robots=args.usd_robots)
+    if args.usd is not None:
+        checks.require_writable_file("usd", args.usd)
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.eval.metrics import summarize
     from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
@@ -98,4 +108,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

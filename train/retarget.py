@@ -15,6 +15,7 @@ clips the filter dropped under ``dropped/``. The last line printed is a JSON sum
 
 from __future__ import annotations
 
+import dataclasses
 import csv
 import json
 from dataclasses import asdict, dataclass
@@ -22,6 +23,8 @@ from pathlib import Path
 from typing import Literal
 
 import tyro
+
+from unitracker import checks
 
 
 @dataclass(frozen=True)
@@ -52,8 +55,8 @@ class Args:
     """Adam steps of the fit phase."""
     smooth_iterations: int = 100
     """Adam steps of the smoothing phase."""
-    device: str = "cpu"
-    """Torch device of the optimisation (and Warp device of the feasibility pass)."""
+    device: str = checks.AUTO_DEVICE
+    """Torch and Warp device: ``auto`` (the GPU where one is available, else the CPU), ``cpu``, ``cuda``."""
     threads: int | None = 1
     """Torch CPU threads (the retargeter's ops are small: one thread was as fast as two on 2 cores; None keeps
     torch's choice)."""
@@ -69,6 +72,8 @@ class Args:
     """Clips simulated at once in the feasibility pass."""
     save_dropped: bool = False
     """Also write the valid clips the filter dropped, under ``dropped/``, for inspection."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def _collect(args: Args):
@@ -148,6 +153,13 @@ def _policy_factory(args: Args):
 
 
 def main(args: Args) -> None:
+    args = dataclasses.replace(args, device=checks.resolve_device(args.device))
+    checks.require_positive(batch_size=args.batch_size, iterations=args.iterations, human_height=args.human_height,
+                            mocap_fps=args.mocap_fps, env_count=args.env_count, gain_scale=args.gain_scale,
+                            threads=args.threads)
+    checks.require_non_negative(smooth_iterations=args.smooth_iterations)
+    checks.require_file("checkpoint", args.checkpoint)
+    checks.require_writable_dir("out_dir", args.out_dir)
     import torch
     from tqdm import tqdm
 
@@ -216,4 +228,4 @@ def _write_report(args: Args, rows: list[dict]) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

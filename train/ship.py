@@ -24,6 +24,7 @@ from pathlib import Path
 
 import tyro
 
+from unitracker import checks
 from unitracker.learn.checkpoint import average_checkpoints, strip_checkpoint
 
 
@@ -41,9 +42,15 @@ class Args:
     """Earlier checkpoints of the source's run to average the networks with (weight averaging)."""
     ema: bool = False
     """Ship the moving average of the weights kept in training (a student's, an adapted decoder's) in their place."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def main(args: Args) -> None:
+    checks.require_file("<source>", args.source)
+    for path in args.average:
+        checks.require_file("average", path)
+    checks.require_writable_file("<target>", args.target)
     drop = ()
     if args.deployable:
         from unitracker.learn.cvae import CVAE
@@ -59,4 +66,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -23,6 +23,8 @@ from typing import Literal
 import numpy as np
 import tyro
 
+from unitracker import checks
+
 
 @dataclass(frozen=True)
 class Args:
@@ -50,9 +52,15 @@ class Args:
     """Sliding friction of the robot's geoms."""
     threads: int = 1
     """onnxruntime intra-op threads."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def main(args: Args) -> None:
+    checks.require_positive(threads=args.threads, friction=args.friction, clip_count=args.clip_count)
+    checks.require_non_negative(seed_count=args.seed_count)
+    checks.require_file("policy", args.policy)
+    checks.require_writable_dir("out_dir", args.out_dir)
     if args.video_clip is not None:
         from unitracker.eval.offscreen import prefer_egl
 
@@ -150,4 +158,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    checks.run_script(main, tyro.cli(Args))

@@ -37,8 +37,9 @@ class UsageError(ValueError):
 
 
 def flag(name: str) -> str:
-    """The command-line flag of an ``Args`` field: ``env_count`` -> ``--env-count``."""
-    return "--" + name.replace("_", "-")
+    """The command-line flag of an ``Args`` field: ``env_count`` -> ``--env-count``; a positional argument's name in
+    angle brackets, ``<source>``, stays as it is."""
+    return name if name.startswith("<") else "--" + name.replace("_", "-")
 
 
 def resolve_device(device: str) -> str:
