@@ -63,10 +63,10 @@ def empty_split_message(dataset, split) -> str:
     """Why a split holds no clip: which clips went to which split, and which were filtered out (one line)."""
     entries = dataset.manifest.entries
     counts = {s.value: sum(e.split is s for e in entries) for s in type(split)}
-    listed = [f"{e.source or e.name} -> {e.split.value}" for e in entries if e.family == "other"] or \
+    listed = [f"{e.name} ({e.source}) -> {e.split.value}" for e in entries if e.family == "other"] or \
              [f"{e.name} -> {e.split.value}" for e in entries]
     more = f" and {len(listed) - _LISTED_CLIPS} more" if len(listed) > _LISTED_CLIPS else ""
-    dropped = [f"{d.name} ({d.reason})" for d in dataset.report.dropped]
+    dropped = [f"{d.name} ({d.reason})" for d in dataset.filter_report.dropped]
     return (f"the {split.value} split is empty: of {len(entries)} clips, "
             + ", ".join(f"{n} {s}" for s, n in counts.items())
             + (f"; {'; '.join(listed[:_LISTED_CLIPS])}{more}" if listed else "")
