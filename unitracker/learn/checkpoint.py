@@ -34,7 +34,6 @@ import json
 import os
 import pickle
 import shutil
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -179,10 +178,12 @@ def read_checkpoint(path: str | os.PathLike, *, kind: CheckpointKind | None = No
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:
+        if head != _ZIP_MAGIC:
+            raise CheckpointError(f"{path} is not a torch checkpoint file (it does not start as one)") from None
         # torch's message would advise weights_only=False, which runs whatever code the file holds: never do that.
         raise CheckpointError(f"{path} holds pickled Python objects besides tensors and plain data: not a unitracker "
                               "checkpoint (it is not unpickled, which could run code from the file)") from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as error:
+    except Exception as error:  # noqa: BLE001 -- a damaged archive or stray bytes raise many types inside torch.load
         if head == _ZIP_MAGIC:
             raise CheckpointError(f"{path} is truncated or damaged: a torch archive that cannot be read "
                                   f"({type(error).__name__}); the run's previous save or a copy may be whole") from None
