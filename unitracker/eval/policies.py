@@ -20,9 +20,9 @@ def checkpoint_kind(path: Path) -> str:
     Raises:
         CheckpointError: if ``path`` is not a checkpoint of one of the training scripts (naming the problem).
     """
-    from unitracker.learn.checkpoint import CheckpointMismatchError, checkpoint_kind as kind_of, read_checkpoint
+    from unitracker.learn.checkpoint import CheckpointMismatchError, layout_kind, read_checkpoint
 
-    kind = kind_of(read_checkpoint(path)["layout"])
+    kind = layout_kind(read_checkpoint(path)["layout"])
     if kind is None:
         raise CheckpointMismatchError(f"{path} is a checkpoint, but of none of train/teacher.py, train/student.py and "
                                       "train/adapt.py")

@@ -45,7 +45,7 @@ from unitracker.fileio import resolve_latest, write_atomic
 from unitracker.learn.normalizer import ObsNormalizer
 
 __all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointError", "CheckpointKind",
-           "CheckpointMismatchError", "average_checkpoints", "checkpoint_kind", "keep_checkpoint", "layout_digest",
+           "CheckpointMismatchError", "average_checkpoints", "keep_checkpoint", "layout_digest", "layout_kind",
            "load_checkpoint", "read_checkpoint", "save_checkpoint", "strip_checkpoint"]
 
 _FORMAT = 1
@@ -83,7 +83,7 @@ class CheckpointKind(enum.Enum):
         return f"{'an' if self is CheckpointKind.ADAPTED else 'a'} {self.value} checkpoint ({self.script})"
 
 
-def checkpoint_kind(layout: Mapping[str, str]) -> CheckpointKind | None:
+def layout_kind(layout: Mapping[str, str]) -> CheckpointKind | None:
     """The kind of a checkpoint layout (:func:`unitracker.learn.runs.teacher_layout`, ``student_layout``,
     :func:`unitracker.learn.residual.adapt_layout`), or None for a layout of none of the scripts."""
     if "adapt" in layout:
@@ -197,7 +197,7 @@ def read_checkpoint(path: str | os.PathLike, *, kind: CheckpointKind | None = No
     missing = [key for key in _KEYS if key not in state]
     if missing or not isinstance(state["layout"], dict):
         raise CheckpointError(f"{path} is not a whole unitracker checkpoint (it lacks {missing or ['layout']})")
-    stored = checkpoint_kind(state["layout"])
+    stored = layout_kind(state["layout"])
     if kind is not None and stored is not kind:
         what = stored.describe() if stored is not None else "not a checkpoint of a training script"
         raise CheckpointMismatchError(f"{path} is {what}; {kind.describe()} is needed here")
@@ -220,7 +220,7 @@ def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_r
         CheckpointError: if the file is not a checkpoint of this format (:func:`read_checkpoint`).
     """
     expected = _layout_dict(layout)
-    state = read_checkpoint(path, kind=checkpoint_kind(expected))
+    state = read_checkpoint(path, kind=layout_kind(expected))
     path = resolve_latest(path)
     if state["layout_digest"] != layout_digest(expected):
         stored = state["layout"]
