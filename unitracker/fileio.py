@@ -5,8 +5,9 @@ move it over the target with ``os.replace`` (atomic on POSIX and Windows), so a 
 previous content of the target (if any) untouched. The temporary file is created with mode ``0o666`` minus the
 umask, as ``open`` would (``0644`` by default, not ``tempfile.mkstemp``'s private ``0600``). Its name,
 ``.<target name>.<host>-<pid>-<token>.tmp<target suffix>``, tells which process wrote it: each write first removes the
-temporary files of its target that a killed write left behind (this host's, whose process is gone, and any older
-than :data:`STALE_TEMP_AGE_S`).
+temporary files of its target that a killed write left behind: this host's whose process is gone, those named as
+``tempfile.mkstemp`` names them (``.<target name>.<8 characters>.tmp``, written by earlier versions, which no longer
+write this target), and any older than :data:`STALE_TEMP_AGE_S`.
 
 A ``latest`` pointer is a small text file holding the name of one directory beside it (``runs/teacher/latest``
 holding ``20261222-134501``): a symbolic link needs privileges on Windows, a text file works on every OS.
@@ -34,6 +35,7 @@ STALE_TEMP_AGE_S = 24 * 3600.0
 one written before the names told their process)."""
 _TEMP_MODE = 0o666  # minus the umask, as open() creates files
 _TEMP_TAG = re.compile(r"^(?P<host>.*)-(?P<pid>\d+)-[0-9a-f]+$")
+_MKSTEMP_TAG = re.compile(r"^[a-z0-9_]{8}$")  # tempfile's random names
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> Path:
@@ -100,7 +102,7 @@ def _remove_stale_temps(path: Path) -> None:
         tag = temp.name[len(path.name) + 2:].split(".tmp", 1)[0]
         match = _TEMP_TAG.match(tag)
         try:
-            stale = now - temp.stat().st_mtime > STALE_TEMP_AGE_S
+            stale = now - temp.stat().st_mtime > STALE_TEMP_AGE_S or bool(_MKSTEMP_TAG.match(tag))
             if match and match["host"] == here and not stale:
                 stale = not _process_alive(int(match["pid"]))
             if stale:

@@ -86,9 +86,11 @@ def test_latest_pointer_is_followed(tmp_path):
 def test_next_save_removes_orphaned_temporaries_and_files_follow_the_umask(tmp_path, teacher_checkpoint):
     host = "".join(c if c.isalnum() or c in "_." else "_" for c in socket.gethostname())
     dead = tmp_path / f".teacher.pt.{host}-{2**22 + 12345}-0badc0de.tmp.pt"  # above Linux's default pid_max
-    old = tmp_path / ".teacher.pt.k3j2h1g0.tmp"  # a name of tempfile.mkstemp's, two days old
+    legacy = tmp_path / ".teacher.pt.k3j2h1g0.tmp"  # a name of tempfile.mkstemp's (earlier versions)
+    old = tmp_path / f".teacher.pt.otherhost-{os.getpid()}-0badc0de.tmp.pt"  # another host's, two days old
     other = tmp_path / ".other.pt.x.tmp"  # another target's: left alone
-    for orphan in (dead, old, other):
+    writing = tmp_path / ".teacher.pt.otherhost-1-0badc0de.tmp.pt"  # another host's, young: it may be writing
+    for orphan in (dead, legacy, old, other, writing):
         orphan.write_bytes(b"half a checkpoint")
     os.utime(old, (time.time() - 2 * 86400,) * 2)
     umask = os.umask(0o022)
@@ -96,6 +98,6 @@ def test_next_save_removes_orphaned_temporaries_and_files_follow_the_umask(tmp_p
         save_checkpoint(teacher_checkpoint, iteration=4, learner={}, layout=TEACHER)
     finally:
         os.umask(umask)
-    assert not dead.exists() and not old.exists() and other.exists()
+    assert not dead.exists() and not legacy.exists() and not old.exists() and other.exists() and writing.exists()
     assert teacher_checkpoint.stat().st_mode & 0o777 == 0o644
     assert read_checkpoint(teacher_checkpoint)["iteration"] == 4
