@@ -101,8 +101,8 @@ class Args:
     seed: int = 0
     """Run seed (rank r uses seed + r)."""
     run_dir: Path | None = None
-    """Checkpoint, tensorboard logs and the resolved config go here (``None``: a new ``runs/adapt/<mode>_<clips>/<time>``,
-    pointed at by ``.../latest``; with ``--resume``, its directory)."""
+    """Checkpoint, tensorboard logs and the resolved config go here (``None``: a new
+    ``runs/adapt/<mode>_<clips>/<time>``, pointed at by ``.../latest``; with ``--resume``, its directory)."""
     resume: Path | None = None
     """Checkpoint to continue from."""
     overwrite: bool = False

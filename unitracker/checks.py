@@ -96,7 +96,8 @@ def require_file(name: str, path: Path | None) -> None:
     except FileNotFoundError as error:
         raise UsageError(f"{flag(name)} {path}: {error}") from None
     if not resolved.is_file():
-        raise UsageError(f"{flag(name)} {path}: " + ("a directory, not a file" if resolved.is_dir() else "no such file"))
+        problem = "a directory, not a file" if resolved.is_dir() else "no such file"
+        raise UsageError(f"{flag(name)} {path}: {problem}")
 
 
 def require_writable_dir(name: str, path: Path) -> None:

@@ -95,5 +95,6 @@ def test_an_empty_split_says_which_clips_went_where(train_script, env_clips, tmp
     save_clip(clip, tmp_path / "walk.npz")
     args = module.Args(policy="replay", device="cpu", split="test", families=(), motions=(tmp_path / "walk.npz",),
                        out_dir=tmp_path / "eval")
-    with pytest.raises(checks.UsageError, match=r"the test split is empty: of 1 clips, 1 train, 0 test.*walk .*-> train"):
+    expected = r"the test split is empty: of 1 clips, 1 train, 0 test.*walk .*-> train"
+    with pytest.raises(checks.UsageError, match=expected):
         module.main(args)
