@@ -16,6 +16,7 @@ from pathlib import Path
 
 import tyro
 
+from unitracker import checks
 from unitracker.motion.dataset import DatasetConfig, Manifest, default_dataset
 from unitracker.motion.filter import FilterConfig
 
@@ -36,6 +37,8 @@ class ListArgs:
     """A user exclusion list for the filter (one clip name or glob per line)."""
     save: Path | None = None
     """Also write the manifest JSON here."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,8 @@ class ShowArgs:
 
     manifest: Path
     """A manifest JSON written by ``list --save`` or by a training run."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 def print_manifest(manifest: Manifest) -> None:
@@ -53,11 +58,15 @@ def print_manifest(manifest: Manifest) -> None:
         print(f"note: {note}")
 
 
-def main() -> None:
-    args = tyro.extras.subcommand_cli_from_dict({"list": ListArgs, "show": ShowArgs})
+def main(args: ListArgs | ShowArgs) -> None:
     if isinstance(args, ShowArgs):
+        checks.require_file("manifest", args.manifest)
         print_manifest(Manifest.load(args.manifest))
         return
+    checks.require_non_negative(seed_count=args.seed_count)
+    checks.require_file("exclusion_file", args.exclusion_file)
+    if args.save is not None:
+        checks.require_writable_file("save", args.save)
     config = DatasetConfig(seed_count=args.seed_count, families=args.families, real=args.real, motions=args.motions,
                            filter=FilterConfig(exclusion_file=args.exclusion_file))
     dataset = default_dataset(config)
@@ -67,4 +76,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    checks.run_script(main, tyro.extras.subcommand_cli_from_dict({"list": ListArgs, "show": ShowArgs}))
