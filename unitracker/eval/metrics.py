@@ -185,7 +185,7 @@ class ClipMetrics:
     """Horizontal root distance to the reference on the last tracked frame [m]."""
     failure: str
     """The failure termination that ended the rollout (``"fall"``, ``"tracking"``, ``"nonfinite"``,
-    ``"overflow"``), or ``""``: none."""
+    ``"nonfinite_action"``, ``"overflow"``), or ``""``: none."""
     keypoint_error_mm: tuple[float, ...] = ()
     """Mean distance of each keypoint [mm] (:func:`keypoint_errors_mm`); empty without the reference heading."""
     keypoint_offset_mm: tuple[tuple[float, float, float], ...] = ()
