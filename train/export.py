@@ -4,10 +4,15 @@
     python train/export.py --checkpoint runs/adapt/<run>/checkpoint.pt --out out/adapted.onnx   # student + residual
     python train/export.py --module runs/student/student_module.pt --out out/policy.onnx
     python train/export.py --random-hidden 1024 512 256 --out out/random.onnx     # pipeline and timing checks
+    python train/export.py --checkpoint checkpoints/student.pt --output-joints all   # 29 outputs, wrists held
 
-The graph maps the student observation [N, D] to ``action`` [N, 23] and ``joint_target`` [N, 23] (the PD targets,
-``default + scale · clip(action)``); the metadata holds joint order, default pose, gains, effort limits, action
-scale and clip, rates, conventions and the observation layout with its hash (see :mod:`unitracker.export.onnx`).
+The graph maps the student observation [N, D] to ``action`` [N, J] and ``joint_target`` [N, J] (the PD targets,
+``default + scale · clip(action)``), J = 23 actuated joints or, with ``--output-joints all``, all 29 with the wrists
+held at their default (for 29-DoF deploy stacks). The metadata holds unitracker's contract (joint order, default
+pose, gains, effort limits, action scale and clip, rates, conventions and the observation layout with its hash)
+and, beside it, the comma-separated keys mjlab/BeyondMimic deploy code reads (``joint_names``,
+``default_joint_pos``, ``joint_stiffness``, ``joint_damping``, ``action_scale``, ``observation_names``); see
+:mod:`unitracker.export.onnx`.
 After writing, the file is loaded back through :func:`unitracker.export.onnx.load_policy_onnx` (every contract
 check) and compared with the torch module on ``--check-count`` random observations; the script exits non-zero if
 they differ by more than ``--tolerance``. The last line printed is a JSON summary.
@@ -19,6 +24,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -39,6 +45,9 @@ class Args:
     """Instead of ``--module``: a random-weight MLP with these hidden sizes (ELU), for pipeline and timing checks."""
     out: Path = Path("out/policy.onnx")
     """The ONNX file to write."""
+    output_joints: Literal["actuated", "all"] = "actuated"
+    """The graph's output joints: the 23 the policy drives, or all 29 (the six wrists held at their default: action
+    0, target 0 rad), the action size 29-DoF deploy stacks expect."""
     history_length: int = 25
     """Proprio steps of the observation the policy was trained on."""
     future_count: int = 5
@@ -93,7 +102,14 @@ def random_mlp(obs_size: int, hidden: tuple[int, ...], joint_count: int, seed: i
 def main(args: Args) -> None:
     from unitracker import robot
     from unitracker.env.config import student_env_config, trained_env_config
-    from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx, parity_error
+    from unitracker.export.onnx import (
+        OutputJoints,
+        contract_from_env_config,
+        export_policy_onnx,
+        layout_hash,
+        load_policy_onnx,
+        parity_error,
+    )
 
     base = student_env_config(1)
     if args.checkpoint is not None:
@@ -122,14 +138,16 @@ def main(args: Args) -> None:
     else:
         raise SystemExit("give --checkpoint or --module (the trained student), or --random-hidden")
 
-    path = export_policy_onnx(policy, args.out, contract)
+    output_joints = OutputJoints(args.output_joints)
+    path = export_policy_onnx(policy, args.out, contract, output_joints=output_joints)
     loaded = load_policy_onnx(path)
     obs = np.random.default_rng(args.seed).normal(size=(args.check_count, contract.obs_size)).astype(np.float32)
     error = parity_error(policy, loaded, obs)
+    output_count = len(output_joints.joint_names)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB): obs [N, {contract.obs_size}] -> action, joint_target "
-          f"[N, 23]; torch vs onnxruntime on {args.check_count} random obs: max |diff| {error:.2e}")
-    print(json.dumps({"path": str(path), "obs_size": contract.obs_size, "parity_max_abs": error,
-                      "layout_hash": json.loads(contract.to_metadata()["observation_layout_hash"])}))
+          f"[N, {output_count}]; torch vs onnxruntime on {args.check_count} random obs: max |diff| {error:.2e}")
+    print(json.dumps({"path": str(path), "obs_size": contract.obs_size, "output_joint_count": output_count,
+                      "parity_max_abs": error, "layout_hash": layout_hash(contract.layout)}))
     if not error <= args.tolerance:
         raise SystemExit(f"torch and onnxruntime differ by {error:.2e} > {args.tolerance:.0e}")
 

@@ -13,6 +13,7 @@ import torch
 from unitracker import robot
 from unitracker.env.config import EnvConfig
 from unitracker.export.onnx import (
+    OutputJoints,
     PolicyFileError,
     contract_from_env_config,
     export_policy_onnx,
@@ -100,18 +101,22 @@ def test_metadata_holds_the_contract(exported, contract):
     _, path = exported
     model = onnx.load(str(path))
     assert max(o.version for o in model.opset_import if o.domain in ("", "ai.onnx")) >= 17
-    meta = {p.key: json.loads(p.value) for p in model.metadata_props}
+    props = {p.key: p.value for p in model.metadata_props}
+    assert json.loads(props["unitracker_format"]) == 2
+    meta = json.loads(props["unitracker_contract"])
     assert meta["joint_names"] == list(robot.ACTUATED_JOINT_NAMES)
     assert meta["all_joint_names"] == list(robot.JOINT_NAMES)
     assert meta["body_names"] == list(robot.BODY_NAMES)
     assert meta["kp"] == [robot.joint_motor(j).kp for j in robot.ACTUATED_JOINT_NAMES]
     assert meta["kd"] == [robot.joint_motor(j).kd for j in robot.ACTUATED_JOINT_NAMES]
+    assert meta["locked_kp"] == [robot.joint_motor(j).kp for j in robot.LOCKED_JOINT_NAMES]
     assert meta["effort_limit"] == [robot.joint_motor(j).effort_limit for j in robot.ACTUATED_JOINT_NAMES]
     assert meta["action_scale"] == [robot.ACTION_SCALE[j] for j in robot.ACTUATED_JOINT_NAMES]
     assert meta["default_joint_pos"][robot.ACTUATED_JOINT_NAMES.index("left_knee_joint")] == 0.669
     assert meta["action_clip"] == 2.0
     assert (meta["control_rate_hz"], meta["physics_rate_hz"]) == (50.0, 200.0)
     assert meta["quaternion_convention"] == "xyzw" and "link-origin" in meta["velocity_convention"]
+    assert meta["outputs"]["joint_names"] == list(robot.ACTUATED_JOINT_NAMES) and meta["outputs"]["held_joints"] == []
     layout = meta["observation_layout"]
     assert (layout["history_length"], layout["future_count"]) == (3, 5)
     assert [f["size"] for f in layout["proprio_fields"]] == [23, 23, 3, 3, 23]
@@ -119,6 +124,67 @@ def test_metadata_holds_the_contract(exported, contract):
     assert layout["size"] == contract.obs_size == 3 * 75 + 5 * 103
     assert meta["observation_layout_hash"] == layout_hash(layout)
     assert layout_hash(dataclasses.replace(contract, history_length=25).layout) != layout_hash(layout)
+
+
+def _deploy_stack_read(path) -> dict:
+    """Read a policy file as the mjlab/BeyondMimic deploy code does: ``metadata_props`` as strings, the per-joint
+    keys split on commas (floats parsed), the I/O sizes from the graph; then run it on onnxruntime."""
+    import onnx
+    import onnxruntime as ort
+
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    read = {key: props[key].split(",") for key in ("joint_names", "observation_names")}
+    for key in ("default_joint_pos", "joint_stiffness", "joint_damping", "action_scale"):
+        read[key] = np.array([float(v) for v in props[key].split(",")])
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (obs,), outputs = session.get_inputs(), session.get_outputs()
+    read["obs_size"], read["output_sizes"] = obs.shape[-1], [o.shape[-1] for o in outputs]
+    batch = np.random.default_rng(5).normal(3.0, 2.0, size=(4, obs.shape[-1])).astype(np.float32)
+    read["action"], read["joint_target"] = session.run([o.name for o in outputs], {obs.name: batch})
+    read["props"] = props
+    return read
+
+
+@pytest.mark.parametrize("output_joints", [OutputJoints.ACTUATED, OutputJoints.ALL])
+def test_deploy_stacks_read_the_comma_separated_keys(exported, contract, tmp_path, output_joints):
+    student, _ = exported
+    path = export_policy_onnx(student, tmp_path / "deploy.onnx", contract, output_joints=output_joints)
+    read = _deploy_stack_read(path)
+    names = list(output_joints.joint_names)
+    joint_count = len(names)
+    assert read["joint_names"] == names and joint_count == (23 if output_joints is OutputJoints.ACTUATED else 29)
+    assert read["output_sizes"] == [joint_count, joint_count]
+    for key in ("default_joint_pos", "joint_stiffness", "joint_damping", "action_scale"):
+        assert read[key].shape == (joint_count,) and np.isfinite(read[key]).all(), key
+    assert (read["joint_stiffness"] > 0).all() and (read["joint_damping"] > 0).all()
+    for j, name in enumerate(names):
+        assert read["joint_stiffness"][j] == pytest.approx(robot.joint_motor(name).kp, rel=1e-12)
+        assert read["joint_damping"][j] == pytest.approx(robot.joint_motor(name).kd, rel=1e-12)
+        assert read["default_joint_pos"][j] == robot.DEFAULT_JOINT_POS.get(name, 0.0)
+    # The observation names cover the input: one per block, the blocks' sizes sum to the input size.
+    layout = json.loads(read["props"]["unitracker_contract"])["observation_layout"]
+    block_sizes = ([f["size"] for f in layout["proprio_fields"]] * layout["history_length"]
+                   + [f["size"] for f in layout["future_fields"]] * layout["future_count"])
+    assert len(read["observation_names"]) == len(block_sizes) and sum(block_sizes) == read["obs_size"]
+    assert read["observation_names"][0] == "joint_pos_rel[t-2]" and read["observation_names"][-1] == "ref_body_pos_r[t+5]"
+    # What such a stack computes from the action agrees with the graph's targets (inside the clip).
+    action, target = read["action"], read["joint_target"]
+    assert action.shape == target.shape == (4, joint_count)
+    inside = np.abs(action) <= contract.action_clip
+    computed = read["default_joint_pos"] + read["action_scale"] * action
+    np.testing.assert_allclose(target[inside], computed[inside], atol=1e-6)
+    actuated = [names.index(n) for n in robot.ACTUATED_JOINT_NAMES]
+    held = [names.index(n) for n in names if n in robot.LOCKED_JOINT_NAMES]
+    assert len(held) == (0 if output_joints is OutputJoints.ACTUATED else 6)
+    assert (action[:, held] == 0.0).all() and (target[:, held] == 0.0).all() and (read["action_scale"][held] == 0).all()
+    # The actuated columns are the 23-output file's, and unitracker's loader reads either file the same way.
+    policy = load_policy_onnx(path)
+    assert policy.output_joint_names == tuple(names)
+    reference = load_policy_onnx(exported[1])
+    obs = np.random.default_rng(5).normal(3.0, 2.0, size=(4, contract.obs_size)).astype(np.float32)
+    np.testing.assert_array_equal(action[:, actuated], reference(obs)[0])
+    np.testing.assert_array_equal(policy(obs)[1], reference(obs)[1])
+    assert parity_error(student, policy, obs) <= PARITY_ATOL
 
 
 def test_recorded_env_observations_match(env_clips_small, device, contract, tmp_path):
@@ -144,23 +210,26 @@ def test_recorded_env_observations_match(env_clips_small, device, contract, tmp_
     assert parity_error(student, policy, obs) <= PARITY_ATOL
 
 
-def _metadata(path) -> dict[str, str]:
+def _contract_json(path) -> dict:
     import onnx
 
-    return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    return json.loads(props["unitracker_contract"])
 
 
 def _rewrite(path, out, **changes):
-    """Copy an exported file with metadata entries replaced (value None: removed)."""
+    """Copy an exported file with entries of its unitracker contract replaced (value None: removed)."""
     import onnx
 
     model = onnx.load(str(path))
     props = {p.key: p.value for p in model.metadata_props}
+    values = json.loads(props["unitracker_contract"])
     for key, value in changes.items():
         if value is None:
-            props.pop(key, None)
+            values.pop(key, None)
         else:
-            props[key] = json.dumps(value)
+            values[key] = value
+    props["unitracker_contract"] = json.dumps(values)
     del model.metadata_props[:]
     for key, value in props.items():
         entry = model.metadata_props.add()
@@ -178,6 +247,11 @@ def test_metadata_errors_are_clear(exported, tmp_path):
     onnx.save(model, str(tmp_path / "bare.onnx"))
     with pytest.raises(PolicyFileError, match="no unitracker metadata"):
         load_policy_onnx(tmp_path / "bare.onnx")
+    model = onnx.load(str(path))
+    next(p for p in model.metadata_props if p.key == "unitracker_format").value = "1"
+    onnx.save(model, str(tmp_path / "v1.onnx"))
+    with pytest.raises(PolicyFileError, match="metadata format 1, this unitracker reads format 2"):
+        load_policy_onnx(tmp_path / "v1.onnx")
 
     swapped = list(robot.ACTUATED_JOINT_NAMES)
     swapped[0], swapped[6] = swapped[6], swapped[0]
@@ -189,12 +263,12 @@ def test_metadata_errors_are_clear(exported, tmp_path):
         load_policy_onnx(path, physics_rate_hz=500.0)
     with pytest.raises(PolicyFileError, match="does not match its layout hash"):
         load_policy_onnx(_rewrite(path, tmp_path / "hash.onnx", observation_layout_hash="0" * 64))
-    layout = json.loads(_metadata(path)["observation_layout"])
+    layout = _contract_json(path)["observation_layout"]
     layout["history_length"] = 10  # the stored hash no longer describes the layout
     with pytest.raises(PolicyFileError, match="does not match its layout hash"):
         load_policy_onnx(_rewrite(path, tmp_path / "layout.onnx", observation_layout=layout))
     # A self-consistent file from a unitracker whose observation differs (here: gravity in another frame).
-    layout = json.loads(_metadata(path)["observation_layout"])
+    layout = _contract_json(path)["observation_layout"]
     layout["proprio_fields"][3]["frame"] = "world frame"
     other = _rewrite(path, tmp_path / "other.onnx", observation_layout=layout,
                      observation_layout_hash=layout_hash(layout))
