@@ -40,12 +40,12 @@ import tyro
 
 SCRIPTS = Path(__file__).resolve().parent
 SWEEPS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "latent": ("--latent-dim", ("32", "64", "128", "256")),
+    "latent": ("--cvae.latent-dim", ("32", "64", "128", "256")),
     "future": ("--future-count", ("1", "5", "10", "20")),
-    "kl": ("--kl-weight", ("1", "0.1", "0.01", "0.001")),
+    "kl": ("--cvae.kl-weight", ("1", "0.1", "0.01", "0.001")),
     "arch": ("--arch", ("cvae", "mlp")),
-    "free": ("--kl-free-nats", ("0", "1", "3")),
-    "prior": ("--prior-action-weight", ("0", "1")),
+    "free": ("--cvae.kl-free-nats", ("0", "1", "3")),
+    "prior": ("--cvae.prior-action-weight", ("0", "1")),
 }
 """Sweep name -> (train/student.py flag, the paper's values). Not the paper's: ``free``, a posterior-collapse
 remedy, and ``prior``, an action loss on the deployed path."""
@@ -70,8 +70,8 @@ class Args:
     """Splits each student is evaluated on."""
     noise_levels: tuple[int, ...] = (0,)
     """Observation-noise levels of the evaluation (each student is trained at its own ``--noise-level``)."""
-    eval_env_count: int = 1024
-    """Clips played at once by the evaluation."""
+    env_count: int = 1024
+    """Clips played at once by each evaluation (training's env count goes after ``--``)."""
     seed_count: int = 25
     """Generator seeds per family of the procedural dataset (training and evaluation)."""
     families: tuple[str, ...] | None = None
@@ -209,7 +209,7 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
     eval_dirs = [out / value / f"{split}_noise{level}" for value, _, _, split, level in jobs]
     scored = run_logged([[sys.executable, str(SCRIPTS / "evaluate.py"), "--checkpoint", str(checkpoint),
                           "--device", args.device, "--split", split, "--noise-level", str(level), "--env-count",
-                          str(args.eval_env_count), *dataset_flags(args), "--out-dir", str(eval_dir)]
+                          str(args.env_count), *dataset_flags(args), "--out-dir", str(eval_dir)]
                          for (_, checkpoint, _, split, level), eval_dir in zip(jobs, eval_dirs)],
                         [eval_dir / "log.txt" for eval_dir in eval_dirs], parallel=args.parallel)
     logs = {value: log_means(run_dir, args.log_window) for value, run_dir in zip(values, run_dirs)}

@@ -73,8 +73,9 @@ from unitracker.motion.library import MotionLibrary
 
 @dataclass(frozen=True)
 class Args:
-    student: Path = Path("runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt")
-    """Checkpoint of the stage-2 student (train/student.py); unused with ``--from-scratch``."""
+    student: Path = Path("checkpoints/student.pt")
+    """Checkpoint of the stage-2 student (train/student.py; default: the shipped one); unused with
+    ``--from-scratch``."""
     from_scratch: bool = False
     """Train the same residual network with no student (``a_final = ã``): the paper's baseline."""
     clips: tuple[str, ...] = ()

@@ -1,13 +1,13 @@
 """Throughput of the G1 simulation, the tracking environment and the reference sampler.
 
-    python train/bench.py --device cuda --num-envs 1024 4096 8192 16384                 # physics only
-    python train/bench.py --device cuda --mode env --num-envs 1024 4096 8192 16384      # env and physics
-    python train/bench.py --device cuda --mode env --policy checkpoints/teacher.pt       # ... and a tracking policy
-    python train/bench.py --device cuda --mode reference --num-envs 8192                # motion library
-    python train/bench.py --device cuda --mode ppo --num-envs 4096 --policy checkpoints/teacher.pt  # stage-1 PPO
-    python train/bench.py --device cuda --mode ppo --num-envs 4096 --profile-ppo      # ... and torch's profile
-    python train/bench.py --device cuda --mode ppo --num-envs 4096 --ppo.no-cuda-graph  # ... launched eagerly
-    python train/bench.py --device cpu --mode env --num-envs 4 16
+    python train/bench.py --device cuda --env-count 1024 4096 8192 16384                 # physics only
+    python train/bench.py --device cuda --mode env --env-count 1024 4096 8192 16384      # env and physics
+    python train/bench.py --device cuda --mode env --checkpoint checkpoints/teacher.pt       # ... and a tracking policy
+    python train/bench.py --device cuda --mode reference --env-count 8192                # motion library
+    python train/bench.py --device cuda --mode ppo --env-count 4096 --checkpoint checkpoints/teacher.pt  # stage-1 PPO
+    python train/bench.py --device cuda --mode ppo --env-count 4096 --profile-ppo      # ... and torch's profile
+    python train/bench.py --device cuda --mode ppo --env-count 4096 --ppo.no-cuda-graph  # ... launched eagerly
+    python train/bench.py --device cpu --mode env --env-count 4 16
 
 ``physics``: the captured control step alone (4 MuJoCo-Warp substeps, overflow accounting), every robot holding its
 default pose under PD. ``env``: the full captured tracking step (all kernels, zero actions, resets included) *and*
@@ -15,7 +15,7 @@ physics-only on a simulator of the same settings, measured in the same run, with
 run eagerly between device syncs) and, on CUDA, the time of every kernel, and all stages but the physics replayed as
 one graph on the env's own state (with no physics, few envs reset: the env's own cost when resets are rare; what is
 left of the full step is ``physics_share_of_env_step``). Zero actions make every robot fall, so every env resets
-every few steps: the worst case of the reset stages. With ``--policy`` the same env is also stepped with a trained
+every few steps: the worst case of the reset stages. With ``--checkpoint`` the same env is also stepped with a trained
 policy's actions (computed outside the timed step, which is timed between syncs), the training regime of tracking
 robots and rare resets; its ratio is to the same physics-only run, and physics-only with robots standing under stiff
 PD (``physics`` mode's setting, two feet in contact as in tracking) is printed beside it; then the same steps are
@@ -25,7 +25,7 @@ the physics share is the env step's rate over physics alone in those states. For
 load is printed too (constraint rows, contacts and iterations per world, :class:`SolverLoad`): what makes the same
 physics cost more in one set of states than another. ``reference``: the
 reference-window kernel and time advance (k future frames) over the default dataset. ``ppo``: the teacher's PPO
-iteration on the env (the stage-1 networks and defaults, from ``--policy``'s weights when given): its rollout
+iteration on the env (the stage-1 networks and defaults, from ``--checkpoint``'s weights when given): its rollout
 (policy, env steps and storage) and its update timed apart, both with float32 and with TF32 matmuls, beside
 the same env stepped by the same policy alone (the policy outside the timed steps), so that the PPO samples/s of
 training compare with the env-only rate at the same env count.
@@ -57,7 +57,7 @@ from unitracker.sim import SimConfig, Simulator
 class Args:
     device: str = "cuda"
     """Warp device (``cpu``, ``cuda`` or ``cuda:N``)."""
-    num_envs: tuple[int, ...] = (1024, 4096, 8192, 16384)
+    env_count: tuple[int, ...] = (1024, 4096, 8192, 16384)
     """World counts to measure, one simulator (and env) each."""
     mode: Literal["physics", "env", "reference", "ppo"] = "physics"
     """What a step contains."""
@@ -73,7 +73,7 @@ class Args:
     """Future reference frames in ``reference`` mode."""
     seed_count: int = 25
     """Generator seeds per family of the procedural dataset (``env`` and ``reference`` modes)."""
-    policy: Path | None = None
+    checkpoint: Path | None = None
     """``env`` mode: a checkpoint whose policy also drives the env (teacher, student or adapted); ``ppo`` mode: a
     teacher checkpoint whose networks and normalisers start the learner (else fresh networks)."""
     iterations: int = 3
@@ -85,7 +85,7 @@ class Args:
     """The learner of ``ppo`` mode (``--ppo.no-cuda-graph``: its rollout and update work launched eagerly, not
     replayed from CUDA graphs)."""
     sim: SimConfig = SimConfig()
-    """Physics settings (``world_count`` is overridden by ``num_envs``)."""
+    """Physics settings (``world_count`` is overridden by ``env_count``)."""
 
 
 def _used_mb(device) -> float | None:
@@ -238,7 +238,7 @@ def measure_env(args: Args, world_count: int, library) -> dict:
     stage_ms, kernel_ms = _profile_env(env, args.profile_steps, device, load)
     kernels_s = _time_env_kernels(env, args.steps, device)
     env_rate = world_count * args.steps / elapsed
-    tracking = {} if args.policy is None else measure_policy_env(args, env, world_count,
+    tracking = {} if args.checkpoint is None else measure_policy_env(args, env, world_count,
                                                                   physics["control_steps_per_s"])
     result = {
         "num_envs": world_count,
@@ -339,7 +339,7 @@ def _time_split_policy_steps(env, act, obs, steps: int, device, load: SolverLoad
 
 
 def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -> dict:
-    """The env stepped by ``args.policy`` from a fresh reset: steps/s (each step timed between syncs, the policy
+    """The env stepped by ``args.checkpoint`` from a fresh reset: steps/s (each step timed between syncs, the policy
     outside) and its ratio to ``physics_rate`` (physics-only control steps/s of the same run), the fraction of
     env-steps that ended an episode, the physics and the env's own stages of further such steps timed apart, and
     physics-only with robots standing under stiff PD."""
@@ -347,7 +347,7 @@ def measure_policy_env(args: Args, env, world_count: int, physics_rate: float) -
 
     from unitracker.eval.policies import policy_from_checkpoint
 
-    act = policy_from_checkpoint(args.policy, env)
+    act = policy_from_checkpoint(args.checkpoint, env)
     obs = env.reset()
     with torch.inference_mode():
         for _ in range(args.warmup_steps):
@@ -408,8 +408,9 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
     env = TrackingEnv(config, library, device=device)
     torch_device = env.action.device
     learner = None
-    if args.policy is not None:
-        learner = load_checkpoint(args.policy, layout=teacher_layout(env.obs_layout), restore_global_rng=False).learner
+    if args.checkpoint is not None:
+        learner = load_checkpoint(args.checkpoint, layout=teacher_layout(env.obs_layout),
+                                  restore_global_rng=False).learner
 
     dims = (env.obs_layout.teacher_size, env.obs_layout.critic_size, env.joint_count)
 
@@ -476,8 +477,8 @@ def _env_rows(r: dict, args: Args) -> list[str]:
             f"        env kernels (all but physics, one graph): {r['ms_env_kernels']:.3f} ms of "
             f"{r['ms_per_env_step']:.3f} ms per step; physics share {r['physics_share_of_env_step']:.2f}",
             "        stage ms: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items())]
-    if args.policy is not None:
-        rows += [f"        with {args.policy.name}: {r['policy_env_steps_per_s']:,.0f} env steps/s, "
+    if args.checkpoint is not None:
+        rows += [f"        with {args.checkpoint.name}: {r['policy_env_steps_per_s']:,.0f} env steps/s, "
                  f"ratio {r['policy_env_over_physics']:.2f} (physics with robots standing: "
                  f"{r['standing_physics_control_steps_per_s']:,.0f}/s), episodes ending on "
                  f"{100 * r['policy_episode_end_fraction']:.2f} % of env-steps",
@@ -485,8 +486,8 @@ def _env_rows(r: dict, args: Args) -> list[str]:
                  f"{r['policy_ms_env_kernels']:.3f} ms per step; the env step runs at "
                  f"{r['policy_physics_share_of_env_step']:.2f} of physics alone in the same states"]
     regimes = [("physics-only", "physics_"), ("zero actions", "env_")]
-    if args.policy is not None:
-        regimes += [(args.policy.name, "policy_"), ("standing", "standing_")]
+    if args.checkpoint is not None:
+        regimes += [(args.checkpoint.name, "policy_"), ("standing", "standing_")]
     rows.append(f"        solver per world at the last substep, mean / step's max / max (constraint rows of "
                 f"{r['njmax']}, contacts of {r['nconmax']}, iterations of {r['solver_iteration_limit']}):")
     rows += [f"          {label:>14}: " + ", ".join(
@@ -535,7 +536,7 @@ def main(args: Args) -> None:
     if header:
         print("\n".join(header), flush=True)
     results = []
-    for world_count in args.num_envs:  # each size's rows as soon as it is measured: a run cut short keeps them
+    for world_count in args.env_count:  # each size's rows as soon as it is measured: a run cut short keeps them
         results.append(measure(world_count))
         print("\n".join(rows(results[-1], args)), flush=True)
     print(json.dumps({"device": str(device), "mode": args.mode, "solver": settings, "results": results}))

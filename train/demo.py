@@ -146,7 +146,7 @@ def main(args: Args) -> None:
         export_script.main(export_script.Args(checkpoint=checkpoint, out=onnx_path))
         summary = args.out_dir / "mujoco" / "summary.json"
         sim2sim_script.main(sim2sim_script.Args(
-            policy=onnx_path, split=args.split, clip_count=args.clip_count, seed_count=args.seed_count,
+            onnx=onnx_path, split=args.split, clip_count=args.clip_count, seed_count=args.seed_count,
             newton_csv=args.out_dir / "newton" / "clips.csv", out_dir=args.out_dir / "mujoco",
             video_clip=clips[0].name if args.video else None))
         result["mujoco"] = json.loads(summary.read_text())["all"]

@@ -1,7 +1,7 @@
 """Evaluate a policy on a split of the default dataset: every clip from its start, no randomisation or noise.
 
     python train/evaluate.py --checkpoint runs/teacher/checkpoint.pt --split test --device cuda
-    python train/evaluate.py --policy replay --split test            # the PD-replay baseline
+    python train/evaluate.py --replay --split test                   # the PD-replay baseline
 
 Writes ``clips.csv`` (per clip: the metrics, the failure that ended the clip, root-relative MPKPE, root drift),
 ``summary.json`` (overall, over successful clips, failure counts, per family), ``summary.png`` and
@@ -27,9 +27,9 @@ import warp as wp
 @dataclass(frozen=True)
 class Args:
     checkpoint: Path | None = None
-    """A checkpoint of train/teacher.py, train/student.py or train/adapt.py (for ``--policy checkpoint``)."""
-    policy: Literal["checkpoint", "replay"] = "checkpoint"
-    """What acts: the checkpoint's policy (its mean), or PD targets set to the reference (no learning)."""
+    """A checkpoint of train/teacher.py, train/student.py or train/adapt.py: its policy (its mean) acts."""
+    replay: bool = False
+    """Instead of a checkpoint, PD targets set to the reference act (no learning: the baseline)."""
     split: Literal["train", "test", "stress"] = "test"
     """Which split of the default dataset."""
     device: str = "cuda"
@@ -79,15 +79,15 @@ def main(args: Args) -> None:
     env_count = min(args.env_count, len(clips))
     max_frames = int(library.clip_frame_count.numpy().max())
     base = teacher_env_config(env_count)
-    if args.policy != "replay" and args.checkpoint is not None:
+    if not args.replay and args.checkpoint is not None:
         base = trained_env_config(base, args.checkpoint)  # its windows (an ablation's), gains and action scale
     config = evaluation_config(base, env_count, max_frames=max_frames, noise_level=args.noise_level)
     env = TrackingEnv(config, library, device=args.device)
-    if args.policy == "replay":
+    if args.replay:
         policy, name = reference_replay_policy(env), "PD replay"
     else:
         if args.checkpoint is None:
-            raise SystemExit("--checkpoint is required with --policy checkpoint")
+            raise SystemExit("give --checkpoint (or --replay for the PD-replay baseline)")
         policy, name = policy_from_checkpoint(args.checkpoint, env, residual=args.residual), str(args.checkpoint)
     metrics = sweep(env, list(range(len(clips))), policy)
     families = {clip.name: dataset.manifest.entry(clip.name).family for clip in clips}

@@ -1,9 +1,9 @@
 """Stage 2: distil the frozen teacher into a deployable student by online DAgger.
 
     python train/student.py --device cuda --teacher runs/teacher/checkpoint.pt                  # the paper's CVAE
-    python train/student.py --device cuda --arch mlp                                            # the MLP baseline
-    python train/student.py --device cuda --latent-dim 32                                       # one ablation
-    python train/student.py --device cuda --future-count 10 --kl-weight 0.01 --noise-level 1    # others
+    python train/student.py --device cuda --arch mlp                       # the MLP baseline, from the shipped teacher
+    python train/student.py --device cuda --cvae.latent-dim 32                                  # one ablation
+    python train/student.py --device cuda --future-count 10 --cvae.kl-weight 0.01 --noise-level 1  # others
     python train/student.py --device cuda --resume runs/student/cvae_latent64_future5_kl0.1_noise0/checkpoint.pt
     torchrun --nproc-per-node 2 train/student.py --device cuda                                  # data parallel
 
@@ -11,8 +11,11 @@ The paper's stage-2 setup: the teacher's env plus dynamics randomisation (PD gai
 action delay) and the chosen observation noise level; the student acts, the frozen teacher (``PPO.act_inference`` on
 the oracle observation, through the teacher's normaliser) labels every visited state. The periodic evaluation sweeps
 the deployed student (prior mean, deployable observation only) over train clips spread across the families, at the
-training noise level; the teacher's own score on the same sweep is logged once as ``eval_teacher/*``, and with
-``--dagger.ema-decay`` the moving average of the student's weights as ``eval_ema/*``. Checkpoints
+training noise level; the teacher's own score on the same sweep is logged once as ``eval_teacher/*``, and the moving
+average of the student's weights (``--dagger.ema-decay``, 0.95 by default as for the shipped student; 0: none) as
+``eval_ema/*``. The shipped student (``checkpoints/student.pt``) is these defaults with ``--device cpu --env-count 256
+--iterations 240 --eval-every 0 --save-every 20``, shipped by ``train/ship.py <run>/checkpoint.pt <out> --deployable
+--half``. Checkpoints
 are atomic and hold the student, optimiser, normalisers, generator, env state (sampler included), RNG, iteration,
 config and the teacher's digest (a resume with another teacher is refused). ``--time-budget-s`` stops a run cleanly.
 """
@@ -26,7 +29,6 @@ import time
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Annotated
 
 import torch
 import tyro
@@ -59,8 +61,8 @@ from unitracker.motion.library import MotionLibrary
 class Args:
     arch: StudentArch = StudentArch.CVAE
     """Student: the paper's CVAE, or the MLP-DAgger baseline."""
-    teacher: Path = Path("runs/teacher/checkpoint.pt")
-    """Checkpoint of the stage-1 teacher (train/teacher.py)."""
+    teacher: Path = Path("checkpoints/teacher.pt")
+    """Checkpoint of the stage-1 teacher (train/teacher.py; default: the shipped one)."""
     device: str = "cuda"
     """Torch and Warp device of this process (``cuda`` picks the rank's GPU under torchrun)."""
     tf32: bool = True
@@ -101,9 +103,11 @@ class Args:
     """Future reference frames in the deployable observation (the prior's goal window; the paper's 5)."""
     history_length: int = 25
     """Proprio history steps in the deployable observation (the paper's 25)."""
-    dagger: DAggerConfig = DAggerConfig()
-    cvae: Annotated[CVAEConfig, tyro.conf.arg(name="")] = CVAEConfig()
-    """CVAE sizes and objective (flags without prefix: ``--latent-dim``, ``--kl-weight``, ...)."""
+    dagger: DAggerConfig = DAggerConfig(ema_decay=0.95)
+    """DAgger's schedule and optimiser; the moving average of the weights at decay 0.95 is what the shipped student
+    deploys (``train/ship.py`` ships it; ``--dagger.ema-decay 0`` keeps none)."""
+    cvae: CVAEConfig = CVAEConfig()
+    """CVAE sizes and objective (``--cvae.latent-dim``, ``--cvae.kl-weight``, ...)."""
     mlp: MLPStudentConfig = MLPStudentConfig()
 
 

@@ -325,8 +325,9 @@ def test_export_and_sim2sim_scripts_run(clips, tmp_path):
     newton_csv = tmp_path / "newton.csv"
     newton_csv.write_text("clip,family,frame_count,frames_tracked,success,mpkpe_mm,vel_dist,acc_dist\n"
                           "turn/0,turn,40,40,1,10.0,0.5,2.0\n")
-    run = subprocess.run([sys.executable, str(root / "train/sim2sim.py"), "--policy", str(policy), "--motion",
-                          str(motion), "--newton-csv", str(newton_csv), "--out-dir", str(tmp_path / "out")],
+    run = subprocess.run([sys.executable, str(root / "train/sim2sim.py"), "--onnx", str(policy), "--split", "none",
+                          "--motions", str(motion), "--newton-csv", str(newton_csv), "--out-dir",
+                          str(tmp_path / "out")],
                          check=True, capture_output=True, text=True, cwd=tmp_path, timeout=120)
     summary = json.loads(run.stdout.strip().splitlines()[-1])
     assert summary["clips"] == 1 and summary["mpkpe_mm"] > 0.0 and summary["step_ms"]["mean"] > 0.0

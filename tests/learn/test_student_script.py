@@ -18,8 +18,8 @@ from unitracker.learn.runs import load_student, plain, teacher_layout
 TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--save-every", "1",
         "--eval-clips", "1", "--dagger.steps-per-env", "8", "--dagger.epoch-count", "2",
         "--dagger.mini-batch-count", "2"]
-TINY_CVAE = ["--latent-dim", "8", "--kl-weight", "0.05", "--encoder-hidden-dims", "32", "--prior-hidden-dims", "32",
-             "--decoder-hidden-dims", "32"]
+TINY_CVAE = ["--cvae.latent-dim", "8", "--cvae.kl-weight", "0.05", "--cvae.encoder-hidden-dims", "32",
+             "--cvae.prior-hidden-dims", "32", "--cvae.decoder-hidden-dims", "32"]
 
 
 @pytest.fixture(scope="module")
@@ -192,9 +192,9 @@ def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
 
 
 def test_each_ablation_is_one_command_with_its_own_run_dir(student_module):
-    commands = [[], ["--arch", "mlp"], ["--latent-dim", "32"], ["--future-count", "10"], ["--kl-weight", "0.01"],
-                ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"], ["--kl-free-nats", "3"],
-                ["--prior-action-weight", "1"]]
+    commands = [[], ["--arch", "mlp"], ["--cvae.latent-dim", "32"], ["--future-count", "10"],
+                ["--cvae.kl-weight", "0.01"], ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"], ["--cvae.kl-free-nats", "3"],
+                ["--cvae.prior-action-weight", "1"]]
     parsed = [parse(student_module, *command) for command in commands]
     default = parsed[0]
     assert default.arch == student_module.StudentArch.CVAE and default.cvae.latent_dim == 64

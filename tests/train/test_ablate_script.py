@@ -13,8 +13,8 @@ import torch
 REPO = Path(__file__).resolve().parents[2]
 TINY_STUDENT = ["--teacher", str(REPO / "checkpoints" / "teacher.pt"), "--env-count", "2", "--eval-every", "0",
                 "--dagger.steps-per-env", "4", "--dagger.epoch-count", "1", "--dagger.mini-batch-count", "1",
-                "--encoder-hidden-dims", "16", "--prior-hidden-dims", "16", "--decoder-hidden-dims", "16",
-                "--mlp.hidden-dims", "16", "--dagger.ema-decay", "0.5"]
+                "--cvae.encoder-hidden-dims", "16", "--cvae.prior-hidden-dims", "16",
+                "--cvae.decoder-hidden-dims", "16", "--mlp.hidden-dims", "16", "--dagger.ema-decay", "0.5"]
 
 
 def tiny_student(iterations: int) -> list[str]:
@@ -34,14 +34,14 @@ def test_split_argv_forwards_what_follows_the_double_dash(ablate):
 
 
 def test_sweeps_are_the_papers_ablations(ablate):
-    assert ablate.SWEEPS["latent"] == ("--latent-dim", ("32", "64", "128", "256"))
+    assert ablate.SWEEPS["latent"] == ("--cvae.latent-dim", ("32", "64", "128", "256"))
     assert ablate.SWEEPS["future"] == ("--future-count", ("1", "5", "10", "20"))
-    assert ablate.SWEEPS["kl"] == ("--kl-weight", ("1", "0.1", "0.01", "0.001"))
+    assert ablate.SWEEPS["kl"] == ("--cvae.kl-weight", ("1", "0.1", "0.01", "0.001"))
 
 
 def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, capsys):
     args = ablate.Args(sweep="arch", device="cpu", parallel=True, splits=("train",), noise_levels=(0,),
-                       eval_env_count=2, seed_count=1, families=("idle_sway",), runs_dir=tmp_path / "runs",
+                       env_count=2, seed_count=1, families=("idle_sway",), runs_dir=tmp_path / "runs",
                        out_dir=tmp_path / "out")
     rows = ablate.main(args, tiny_student(1))
     assert [(r["value"], r["noise_level"]) for r in rows] == [("cvae", 0), ("mlp", 0)]

@@ -14,8 +14,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     bench = train_script("bench")
-    bench.main(bench.Args(device="cpu", mode="env", num_envs=(2,), steps=3, warmup_steps=1, profile_steps=1,
-                          seed_count=1, policy=REPO / "checkpoints" / "teacher.pt"))
+    bench.main(bench.Args(device="cpu", mode="env", env_count=(2,), steps=3, warmup_steps=1, profile_steps=1,
+                          seed_count=1, checkpoint=REPO / "checkpoints" / "teacher.pt"))
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     (row,) = result["results"]
     assert row["num_envs"] == 2
@@ -42,8 +42,8 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
 
 def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, capsys):
     bench = train_script("bench")
-    bench.main(bench.Args(device="cpu", mode="ppo", num_envs=(2,), iterations=1, seed_count=1,
-                          policy=REPO / "checkpoints" / "teacher.pt", profile_ppo=True))
+    bench.main(bench.Args(device="cpu", mode="ppo", env_count=(2,), iterations=1, seed_count=1,
+                          checkpoint=REPO / "checkpoints" / "teacher.pt", profile_ppo=True))
     out = capsys.readouterr().out
     for part in ("rollout", "update"):  # the operator tables, addmm in both
         table = out.split(f"torch profile of one {part} (2 envs):")[1].split("Self CPU time total")[0]

@@ -50,7 +50,7 @@ def test_root_path_agrees_with_the_rollout_metrics(train_script, student_onnx, m
 def test_script_compares_policies_and_writes_plot_and_json(train_script, student_onnx, motion_file, tmp_path,
                                                            capsys):
     paths = train_script("paths")
-    paths.main(paths.Args(policies=(student_onnx, student_onnx), labels=("a", "b"), motion=(motion_file,),
+    paths.main(paths.Args(onnx=(student_onnx, student_onnx), labels=("a", "b"), motions=(motion_file,),
                           out_dir=tmp_path))
     record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     a, b = record["paths"]
@@ -62,6 +62,6 @@ def test_script_compares_policies_and_writes_plot_and_json(train_script, student
     assert json.loads((tmp_path / "paths.json").read_text()) == record
     assert (tmp_path / "paths.png").stat().st_size > 0
     with pytest.raises(SystemExit, match="need --real"):
-        paths.main(paths.Args(policies=(student_onnx,), clips=("amp/no_such_clip",), seed_count=1, out_dir=tmp_path))
+        paths.main(paths.Args(onnx=(student_onnx,), clips=("amp/no_such_clip",), seed_count=1, out_dir=tmp_path))
     with pytest.raises(SystemExit, match="2 labels for 1 policies"):
-        paths.main(paths.Args(policies=(student_onnx,), labels=("a", "b"), motion=(motion_file,)))
+        paths.main(paths.Args(onnx=(student_onnx,), labels=("a", "b"), motions=(motion_file,)))
