@@ -44,6 +44,7 @@ import warp as wp
 from unitracker.env import TrackingEnv, student_env_config
 from unitracker.learn.average import WeightAverage
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.ppo import PPOConfig
@@ -266,6 +267,8 @@ def main(args: Args) -> None:
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, *times) | {"perf/train_wall_s": wall_s,
                     "adapt/residual_rms": _residual_rms(policy, ppo), "curriculum/penalty_scale": penalty_scale}
+        print_line(iteration_line(iteration + 1, args.iterations, scalars, learner="ppo", seconds=times.seconds),
+                   enabled=context.is_main)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", lambda o: policy(o["student"]))
             if ema is not None:

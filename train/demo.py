@@ -113,7 +113,7 @@ def main(args: Args) -> None:
     robots = min(args.usd_robots, env_count)
     recorder = EnvRecorder(args.out_dir / "rollout.usdc", robots, list(library.clip_names)) if robots else None
     start = time.perf_counter()
-    tracked = sweep(env, clip_indices, policy_from_checkpoint(checkpoint, env), on_step=recorder)
+    tracked = sweep(env, clip_indices, policy_from_checkpoint(checkpoint, env), on_step=recorder, progress="newton")
     seconds = time.perf_counter() - start
     if recorder is not None:
         path, frames = recorder.close()
@@ -124,7 +124,7 @@ def main(args: Args) -> None:
     steps = sum(m.frames_tracked for m in tracked)
     print(f"Newton: {steps} env-steps in {seconds:.1f} s ({steps / seconds:,.0f} env-steps/s, {env_count} envs on "
           f"{args.device}, policy included)")
-    replayed = sweep(env, clip_indices, reference_replay_policy(env)) if args.baseline else None
+    replayed = sweep(env, clip_indices, reference_replay_policy(env), progress="pd replay") if args.baseline else None
 
     by_family: dict[str, list[int]] = defaultdict(list)
     for i, clip in enumerate(clips):

@@ -89,7 +89,7 @@ def main(args: Args) -> None:
         if args.checkpoint is None:
             raise SystemExit("give --checkpoint (or --replay for the PD-replay baseline)")
         policy, name = policy_from_checkpoint(args.checkpoint, env, residual=args.residual), str(args.checkpoint)
-    metrics = sweep(env, list(range(len(clips))), policy)
+    metrics = sweep(env, list(range(len(clips))), policy, progress="evaluate")
     families = {clip.name: dataset.manifest.entry(clip.name).family for clip in clips}
     for path in write_report(args.out_dir, metrics, families, title=f"{name} on {args.split} ({len(clips)} clips)"):
         print(f"wrote {path}")

@@ -64,7 +64,7 @@ def main(args: Args) -> None:
     env = TrackingEnv(config, library, device=args.device)
     policy = reference_replay_policy(env) if args.checkpoint is None else policy_from_checkpoint(args.checkpoint, env)
     recorder = EnvRecorder(args.out, len(clips), list(library.clip_names))
-    metrics = sweep(env, list(range(len(clips))), policy, on_step=recorder)
+    metrics = sweep(env, list(range(len(clips))), policy, on_step=recorder, progress="export-usd")
     path, frames = recorder.close()
     for m in metrics:
         print(f"{m.name}: {'tracked' if m.success else 'failed'} after {m.frames_tracked} of {m.frame_count} "

@@ -75,7 +75,7 @@ def main(args: Args) -> None:
         recorder = EnvRecorder(args.out, robots, list(library.clip_names))
 
     start = time.perf_counter()
-    metrics = sweep(env, list(range(len(clips))), reference_replay_policy(env), on_step=recorder)
+    metrics = sweep(env, list(range(len(clips))), reference_replay_policy(env), on_step=recorder, progress="replay")
     elapsed = time.perf_counter() - start
     tracked_steps = sum(m.frames_tracked for m in metrics)
     if recorder is not None:

@@ -120,7 +120,7 @@ def main(args: Args) -> None:
 
     config = MujocoSimConfig(friction=args.friction)
     start = time.perf_counter()
-    rollouts = evaluate_clips(policy, clips, config=config)
+    rollouts = evaluate_clips(policy, clips, config=config, progress="mujoco")
     seconds = time.perf_counter() - start
     metrics = [r.metrics for r in rollouts]
     print(format_clip_table(rollouts))

@@ -36,6 +36,7 @@ import warp as wp
 
 from unitracker.env import TrackingEnv, student_env_config
 from unitracker.learn.checkpoint import keep_checkpoint, load_checkpoint, save_checkpoint
+from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
 from unitracker.learn.distributed import RankZeroLogger
@@ -198,6 +199,8 @@ def main(args: Args) -> None:
         scalars = tally.scalars(samples)
         scalars |= {f"dagger/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, *times)
+        print_line(iteration_line(iteration + 1, args.iterations, scalars, learner="dagger", seconds=iteration_s),
+                   enabled=context.is_main)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", dagger.act_inference)
             if dagger.ema is not None:

@@ -27,6 +27,7 @@ import warp as wp
 
 from unitracker.env import RewardConfig, TrackingEnv, teacher_env_config
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
@@ -172,6 +173,8 @@ def main(args: Args) -> None:
         scalars = tally.scalars(samples)
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, *times) | {"curriculum/penalty_scale": penalty_scale}
+        print_line(iteration_line(iteration + 1, args.iterations, scalars, learner="ppo", seconds=iteration_s),
+                   enabled=context.is_main)
         if args.eval_every > 0 and (iteration + 1) % args.eval_every == 0:
             if evaluate is not None:
                 scalars |= evaluate("eval", ppo.act_inference)

@@ -339,9 +339,15 @@ class MujocoTracker:
 
 
 def evaluate_clips(policy, clips: Sequence[MotionClip], *, contract=None, config: MujocoSimConfig = MujocoSimConfig(),
-                   on_clip: Callable[[ClipRollout], None] | None = None) -> list[ClipRollout]:
-    """Play every clip once from its start (one MuJoCo robot, reused) and return the rollouts in order."""
+                   on_clip: Callable[[ClipRollout], None] | None = None,
+                   progress: str | None = None) -> list[ClipRollout]:
+    """Play every clip once from its start (one MuJoCo robot, reused) and return the rollouts in order; with
+    ``progress``, under a tqdm bar of that label over the clips (on stderr)."""
     tracker = MujocoTracker(policy, contract=contract, config=config)
+    if progress is not None:
+        from tqdm import tqdm
+
+        clips = tqdm(clips, desc=progress, unit="clip", leave=False)
     rollouts = []
     for clip in clips:
         rollouts.append(tracker.run_clip(clip))

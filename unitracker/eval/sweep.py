@@ -58,7 +58,8 @@ def reference_replay_policy(env) -> Policy:
     return policy
 
 
-def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | None = None) -> list[ClipMetrics]:
+def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | None = None,
+          progress: str | None = None) -> list[ClipMetrics]:
     """Play every clip of ``clip_indices`` (library indices) once from its start and measure it.
 
     Args:
@@ -66,6 +67,7 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         clip_indices: Clips of ``env.library`` to play.
         policy: Observation dict -> actions.
         on_step: Called after reset and after every step with ``(env, batch_clip_indices)`` (e.g. a USD recorder).
+        progress: Label of a tqdm bar over the sweep's control steps (on stderr); ``None``: no bar.
 
     Returns:
         One :class:`ClipMetrics` per clip, in the order given.
@@ -81,7 +83,14 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
     fps = library.clip_fps.numpy()
     results: dict[int, ClipMetrics] = {}
     views = env.sim.torch_views()
-    for start in range(0, len(clip_indices), env.env_count):
+    starts = range(0, len(clip_indices), env.env_count)
+    bar = None
+    if progress is not None:
+        from tqdm import tqdm
+
+        total = sum(int(max(frame_counts[c] for c in clip_indices[s:s + env.env_count])) - 1 for s in starts)
+        bar = tqdm(total=total, desc=progress, unit="step", leave=False)
+    for start in starts:
         batch = clip_indices[start:start + env.env_count]
         envs = np.arange(len(batch))
         env.reset_envs(envs, clip_ids=batch)
@@ -109,6 +118,8 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
         with torch.no_grad():
             for step in range(1, horizon):
                 env.step(policy(env.obs))
+                if bar is not None:
+                    bar.update(1)
                 record()
                 if on_step is not None:
                     on_step(env, batch)
@@ -120,6 +131,8 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                     last_frame[i] = step - 1 if reasons[i] & _INVALID else step
                 ended |= newly
                 if ended.all():
+                    if bar is not None:
+                        bar.update(horizon - 1 - step)  # the batch's steps not played
                     break
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # [env, frame, ...]
         for i, clip in enumerate(batch):
@@ -129,4 +142,6 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
                 ref_body_pos_w=stacked["ref_body"][i, :frames], joint_vel=stacked["joint_vel"][i, :frames],
                 ref_joint_vel=stacked["ref_joint_vel"][i, :frames], fps=float(fps[clip]),
                 frame_count=int(frame_counts[clip]), failure=failure[i], ref_yaw=stacked["ref_yaw"][i, :frames])
+    if bar is not None:
+        bar.close()
     return [results[c] for c in clip_indices]
