@@ -1,11 +1,11 @@
 """Throughput of the G1 simulation, the tracking environment and the reference sampler.
 
-    python train/bench.py --device cuda --env-count 1024 4096 8192 16384                 # physics only
-    python train/bench.py --device cuda --mode env --env-count 1024 4096 8192 16384      # env and physics
-    python train/bench.py --device cuda --mode env --checkpoint checkpoints/teacher.pt       # ... and a tracking policy
-    python train/bench.py --device cuda --mode reference --env-count 8192                # motion library
+    python train/bench.py --device cuda --env-count 1024 4096 8192 16384              # physics only
+    python train/bench.py --device cuda --mode env --env-count 1024 4096 8192 16384   # env and physics
+    python train/bench.py --device cuda --mode env --checkpoint checkpoints/teacher.pt   # ... and a tracking policy
+    python train/bench.py --device cuda --mode reference --env-count 8192             # motion library
     python train/bench.py --device cuda --mode ppo --env-count 4096 --checkpoint checkpoints/teacher.pt  # stage-1 PPO
-    python train/bench.py --device cuda --mode ppo --env-count 4096 --profile-ppo      # ... and torch's profile
+    python train/bench.py --device cuda --mode ppo --env-count 4096 --profile-ppo     # ... and torch's profile
     python train/bench.py --device cuda --mode ppo --env-count 4096 --ppo.no-cuda-graph  # ... launched eagerly
     python train/bench.py --device cpu --mode env --env-count 4 16
 

@@ -8,12 +8,13 @@ else ``checkpoints/teacher.pt`` (privileged observations: Newton only). Steps:
 
 1. Newton (Warp on ``--device``): every clip played once from its first frame, deterministic (no randomisation or
    noise), the policy's mean action; the same clips under plain PD replay as the baseline; per-family table of
-   success rate and MPKPE for both; a USD rollout of the first clips with their reference ghosts; ``clips.csv``,
-   ``summary.json`` and ``summary.png`` under ``<out-dir>/newton``.
+   success rate and MPKPE for both; a USD rollout of the first clips with their reference ghosts, a side-view strip
+   of the first clip's frames with its ghost (``strip.png``); ``clips.csv``, ``summary.json`` and ``summary.png``
+   under ``<out-dir>/newton``.
 2. MuJoCo, for a deployable policy: exported to ONNX (``train/export.py``: contract in the file, parity-checked),
    then played in plain MuJoCo on the same clips with observations built from MuJoCo's state
-   (``train/sim2sim.py``), with the per-clip Newton-vs-MuJoCo gap table and an mp4 of the first clip
-   (needs an offscreen GL context: ``MUJOCO_GL=egl`` is used unless set).
+   (``train/sim2sim.py``), with the per-clip Newton-vs-MuJoCo gap table and an mp4 of the first clip with its
+   reference ghost (needs an offscreen GL context: ``MUJOCO_GL=egl`` is used unless set).
 
 The last line printed is JSON: ``{"policy", "newton": {...}, "pd_replay": {...}, "mujoco": {...} | null}``.
 """
@@ -90,7 +91,9 @@ def main(args: Args) -> None:
     from unitracker.eval.policies import policy_from_checkpoint
     from unitracker.eval.report import summary_line, write_report
     from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
-    from unitracker.export.rollout import EnvRecorder
+    from unitracker.eval.figures import save_pose_strip
+    from unitracker.export.rollout import EnvRecorder, PoseRecorder
+    from unitracker.export.viewer import viewer_bones
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
@@ -112,12 +115,23 @@ def main(args: Args) -> None:
     clip_indices = list(range(len(clips)))
     robots = min(args.usd_robots, env_count)
     recorder = EnvRecorder(args.out_dir / "rollout.usdc", robots, list(library.clip_names)) if robots else None
+    poses = PoseRecorder()
+
+    def on_step(env, batch):
+        poses(env, batch)
+        if recorder is not None:
+            recorder(env, batch)
+
     start = time.perf_counter()
-    tracked = sweep(env, clip_indices, policy_from_checkpoint(checkpoint, env), on_step=recorder, progress="newton")
+    tracked = sweep(env, clip_indices, policy_from_checkpoint(checkpoint, env), on_step=on_step, progress="newton")
     seconds = time.perf_counter() - start
     if recorder is not None:
         path, frames = recorder.close()
         print(f"wrote {path} ({frames} frames of {robots} robots and their reference ghosts)")
+    strip = save_pose_strip(args.out_dir / "strip.png", poses.body_pos_w, poses.ref_body_pos_w,
+                            viewer_bones(env.sim.model), fps=1.0 / config.reference.step_dt,
+                            title=f"{checkpoint.name} on {clips[0].name} in Newton")
+    print(f"wrote {strip}")
     for path in write_report(args.out_dir / "newton", tracked, families,
                              title=f"{checkpoint.name} in Newton on {args.split} ({len(clips)} clips)"):
         print(f"wrote {path}")

@@ -39,3 +39,18 @@ def test_saved_figure_is_a_smaller_palette_png_that_looks_the_same(tmp_path):
     assert saved.shape == reference.shape
     assert np.abs(saved - reference).mean() < 1.0  # of 255 per channel
     assert path.stat().st_size < 0.7 * buffer.getbuffer().nbytes
+
+
+def test_pose_strip_draws_one_panel_per_chosen_frame(tmp_path):
+    from unitracker.eval.figures import save_pose_strip
+
+    t = np.linspace(0.0, 2.0, 101)
+    chain = np.stack([np.zeros_like(t), np.zeros_like(t), 0.1 + 0.0 * t], axis=-1)[:, None] * np.arange(1, 11)[:, None]
+    robot = chain + np.stack([0.05 * np.sin(t), 0.0 * t, 0.0 * t], axis=-1)[:, None]
+    bones = np.stack([np.arange(9), np.arange(1, 10)], axis=1)
+    path = save_pose_strip(tmp_path / "strip.png", robot, chain, bones, fps=50.0, panel_count=6, title="test")
+    with Image.open(path) as image:
+        width, height = image.size
+        colours = {c for _, c in image.convert("RGB").getcolors(maxcolors=1 << 16)}
+    assert width > 3 * height > 0, "six panels side by side"
+    assert any(b > r + 60 for r, g, b in colours), "the ghost's blue is drawn"

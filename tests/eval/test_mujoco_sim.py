@@ -333,3 +333,31 @@ def test_export_and_sim2sim_scripts_run(clips, tmp_path):
     assert summary["clips"] == 1 and summary["mpkpe_mm"] > 0.0 and summary["step_ms"]["mean"] > 0.0
     assert "gap = MuJoCo - Newton" in run.stdout
     assert (tmp_path / "out" / "clips.csv").read_text().splitlines()[1].startswith("turn/0,")
+
+
+def test_reference_ghost_is_added_to_the_scene_without_a_gl_context(mujoco_model):
+    """The video's ghost: a sphere per reference body and a bone to each parent, appended to MuJoCo's scene (a CPU
+    structure, so no GL context is needed to check it)."""
+    import mujoco
+
+    from unitracker.eval.mujoco_sim import add_reference_ghost
+
+    data = mujoco.MjData(mujoco_model)
+    mujoco.mj_forward(mujoco_model, data)
+    scene = mujoco.MjvScene(mujoco_model, maxgeom=2000)
+    mujoco.mjv_updateScene(mujoco_model, data, mujoco.MjvOption(), None, mujoco.MjvCamera(),
+                           mujoco.mjtCatBit.mjCAT_ALL, scene)
+    before = scene.ngeom
+    reference = data.xpos[1:] + np.array([0.5, 0.0, 0.0])
+    added = add_reference_ghost(scene, mujoco_model, reference)
+    spheres = [scene.geoms[i] for i in range(before, before + len(reference))]
+    bones = [scene.geoms[i] for i in range(before + len(reference), scene.ngeom)]
+    assert added == scene.ngeom - before and len(reference) == len(robot.BODY_NAMES)
+    np.testing.assert_allclose([g.pos for g in spheres], reference, atol=1e-6)
+    assert all(g.type == mujoco.mjtGeom.mjGEOM_SPHERE and g.rgba[3] < 1.0 for g in spheres)
+    assert 20 <= len(bones) < len(reference) and all(g.type == mujoco.mjtGeom.mjGEOM_CAPSULE for g in bones)
+    parents = mujoco_model.body_parentid[1:] - 1
+    midpoints = np.array([(reference[c] + reference[p]) / 2 for c, p in enumerate(parents) if p >= 0])
+    assert all(np.linalg.norm(midpoints - g.pos, axis=-1).min() < 1e-5 for g in bones), "each bone joins two bodies"
+    full = mujoco.MjvScene(mujoco_model, maxgeom=5)
+    assert add_reference_ghost(full, mujoco_model, reference) == 5 and full.ngeom == 5

@@ -159,8 +159,8 @@ def test_a_resumed_run_continues_bitwise(tmp_path, teacher_module, student_modul
     """In process (cheaper than three subprocesses): 2 iterations straight equal 1 + a resume for 1 more, with the
     randomness of every kind in use (sampled rollout latent, teacher mixing, dynamics randomisation, noise)."""
     teacher = write_random_teacher(teacher_module, tmp_path / "teacher.pt")
-    flags = [*TINY, *TINY_CVAE, "--teacher", str(teacher), "--eval-every", "0", "--rollout-latent", "prior-sample",
-             "--dagger.teacher-mix-start", "0.5", "--noise-level", "1"]
+    flags = [*TINY, *TINY_CVAE, "--teacher", str(teacher), "--eval-every", "0", "--cvae.rollout-latent",
+             "prior-sample", "--dagger.teacher-mix-start", "0.5", "--noise-level", "1"]
     student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "a"), "--iterations", "2"))
     student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "b"), "--iterations", "1"))
     student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "b"), "--iterations", "2",

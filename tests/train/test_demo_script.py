@@ -20,7 +20,7 @@ def test_demo_tracks_with_the_shipped_policy_and_writes_its_outputs(tmp_path, tr
     # The shipped teacher tracks the easy embedded clips; plain PD at the real gains cannot balance the G1.
     assert result["newton"]["success_rate"] > result["pd_replay"]["success_rate"]
     assert result["newton"]["mpkpe_mm"] < result["pd_replay"]["mpkpe_mm"]
-    for name in ("rollout.usdc", "newton/clips.csv", "newton/summary.json", "newton/summary.png"):
+    for name in ("rollout.usdc", "strip.png", "newton/clips.csv", "newton/summary.json", "newton/summary.png"):
         assert (tmp_path / name).stat().st_size > 0, name
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-__all__ = ["save_figure"]
+__all__ = ["save_figure", "save_pose_strip"]
 
 
 def save_figure(fig, path: Path | str, *, dpi: int = 110) -> Path:
@@ -29,3 +29,46 @@ def save_figure(fig, path: Path | str, *, dpi: int = 110) -> Path:
     with Image.open(buffer) as image:
         image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
     return path
+
+
+def save_pose_strip(path: Path | str, body_pos_w, ref_body_pos_w, bones, *, fps: float, panel_count: int = 8,
+                    title: str = "") -> Path:
+    """A strip of side views (world x forward, z up) of a robot and its reference ghost at evenly spaced frames.
+
+    Args:
+        body_pos_w: The robot's link-origin positions [m], shape [frame_count, body_count, 3], world frame.
+        ref_body_pos_w: The reference's, same shape (drawn translucent blue behind the robot).
+        bones: Body index pairs (parent, child) to join, shape [bone_count, 2].
+        fps: Frame rate [Hz] (each panel is labelled with its time).
+        panel_count: Panels (fewer for shorter rollouts).
+        title: Above the strip.
+
+    Returns:
+        ``path`` (:func:`save_figure`).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    robot, ghost, bones = np.asarray(body_pos_w), np.asarray(ref_body_pos_w), np.asarray(bones)
+    frames = np.unique(np.linspace(0, len(robot) - 1, min(panel_count, len(robot))).round().astype(int))
+    fig, axes = plt.subplots(1, len(frames), figsize=(1.6 * len(frames), 2.6), sharey=True, squeeze=False)
+    for ax, frame in zip(axes[0], frames):
+        center = ghost[frame, 0, 0]
+        for pose, style in ((ghost[frame], dict(color="#4da6ff", alpha=0.55, lw=3.0)),
+                            (robot[frame], dict(color="#222222", alpha=1.0, lw=1.6))):
+            for parent, child in bones:
+                ax.plot(pose[[parent, child], 0] - center, pose[[parent, child], 2], solid_capstyle="round", **style)
+        ax.set_xlim(-0.6, 0.6)
+        ax.set_ylim(0.0, 1.5)
+        ax.set_aspect("equal")
+        ax.set_title(f"{frame / fps:.1f} s", fontsize=8)
+        ax.set_xticks([])
+        ax.tick_params(labelsize=7)
+    axes[0, 0].set_ylabel("z [m]", fontsize=8)
+    if title:
+        fig.suptitle(title + "  (robot: dark, reference ghost: blue)", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)

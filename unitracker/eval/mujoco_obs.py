@@ -37,7 +37,7 @@ __all__ = [
     "robot_proprio_state",
 ]
 
-# The host side imports no Warp (a robot's computer needs only NumPy, MuJoCo and onnxruntime), so these two
+# The host side imports no Warp (a robot's computer needs only NumPy, SciPy, MuJoCo and onnxruntime), so these two
 # constants of unitracker.kernels.math are repeated here; tests/eval/test_mujoco_sim.py checks that they agree.
 FRAME_SNAP = 1.0e-6
 """Distance [frames] below which a motion time reads its frame exactly (``unitracker.kernels.math.FRAME_SNAP``)."""
@@ -46,23 +46,15 @@ _SLERP_NLERP_DOT = 0.9995  # above this cosine slerp is replaced by nlerp, as in
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices of (x, y, z, w) quaternions (normalised first), shape [..., 4] -> [..., 3, 3]."""
+    from scipy.spatial.transform import Rotation
+
     q = np.asarray(q, np.float64)
-    q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
-    o = 2.0 * q[..., :, None] * q[..., None, :]
-    xx, yy, zz = o[..., 0, 0], o[..., 1, 1], o[..., 2, 2]
-    xy, xz, yz = o[..., 0, 1], o[..., 0, 2], o[..., 1, 2]
-    wx, wy, wz = o[..., 3, 0], o[..., 3, 1], o[..., 3, 2]
-    r = np.empty(q.shape[:-1] + (3, 3))
-    r[..., 0, 0], r[..., 0, 1], r[..., 0, 2] = 1.0 - yy - zz, xy - wz, xz + wy
-    r[..., 1, 0], r[..., 1, 1], r[..., 1, 2] = xy + wz, 1.0 - xx - zz, yz - wx
-    r[..., 2, 0], r[..., 2, 1], r[..., 2, 2] = xz - wy, yz + wx, 1.0 - xx - yy
-    return r
+    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
 
 
 def projected_gravity(root_quat_xyzw: np.ndarray) -> np.ndarray:
     """World ``-z`` in the root frame, ``R_rootᵀ (0, 0, -1)``, of an (x, y, z, w) quaternion [4] (normalised first)."""
-    x, y, z, w = np.asarray(root_quat_xyzw, np.float64) / np.linalg.norm(root_quat_xyzw)
-    return np.array([2.0 * (w * y - x * z), -2.0 * (y * z + w * x), 2.0 * (x * x + y * y) - 1.0])
+    return -quat_to_matrix(root_quat_xyzw)[2]
 
 
 def mujoco_state_from_newton(joint_q: np.ndarray, joint_qd: np.ndarray, root_com_b: np.ndarray
@@ -192,7 +184,11 @@ class ReferenceMotion:
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, blend: np.ndarray) -> np.ndarray:
-    """Shortest-arc slerp of (x, y, z, w) quaternions [n, B, 4] with per-row blends [n] (nlerp when close)."""
+    """Shortest-arc slerp of (x, y, z, w) quaternions [n, B, 4] with per-row blends [n] (nlerp when close).
+
+    By hand, not scipy's ``Slerp``/``Rotation``: it mirrors the env kernel's nlerp switch, and scipy's pairwise slerp
+    took 5-7x as long per control step (0.6-0.8 ms against 0.09-0.15 ms for 6 x 30 quaternions on a 2-core CPU).
+    """
     out = q0.copy()
     rows = np.flatnonzero(blend != 0.0)
     if rows.size == 0:

@@ -50,6 +50,7 @@ __all__ = [
     "MujocoSimConfig",
     "MujocoTracker",
     "RenderUnavailableError",
+    "add_reference_ghost",
     "build_mujoco_model",
     "check_clip",
     "evaluate_clips",
@@ -418,13 +419,56 @@ def format_gap_table(rows: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
+GHOST_RGBA = (0.3, 0.65, 1.0, 0.45)
+"""Colour and opacity of the reference ghost in videos."""
+
+
+def add_reference_ghost(scene, model, body_pos_w: np.ndarray, *, radius: float = 0.03,
+                        rgba: tuple[float, float, float, float] = GHOST_RGBA) -> int:
+    """Append the reference pose to a MuJoCo scene as a ghost: a sphere per body and a capsule to each parent.
+
+    Args:
+        scene: A ``mujoco.MjvScene`` after ``mjv_updateScene`` (``Renderer.scene`` after ``update_scene``).
+        model: The ``MjModel`` whose bodies ``1..`` are the reference's (the tracker's: world is body 0).
+        body_pos_w: Reference link-origin positions [m], shape [body_count, 3], world frame.
+        radius: Sphere radius [m] (the bones are half as thick).
+        rgba: Colour and opacity.
+
+    Returns:
+        The geoms added (fewer when the scene is full).
+    """
+    import mujoco
+
+    rgba = np.asarray(rgba, np.float32)
+    eye = np.eye(3).reshape(-1)
+    points = np.asarray(body_pos_w, np.float64)
+    parents = model.body_parentid[1:len(points) + 1] - 1
+    bones = [(parent, child) for child, parent in enumerate(parents)
+             if parent >= 0 and np.linalg.norm(points[child] - points[parent]) > 1e-3]
+    added = 0
+    for kind, item in [("body", p) for p in points] + [("bone", b) for b in bones]:
+        if scene.ngeom >= scene.maxgeom:
+            break
+        geom = scene.geoms[scene.ngeom]
+        if kind == "body":
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, radius), item, eye, rgba)
+        else:
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), eye, rgba)
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, radius / 2, points[item[0]], points[item[1]])
+        geom.category = mujoco.mjtCatBit.mjCAT_DECOR
+        scene.ngeom += 1
+        added += 1
+    return added
+
+
 class RenderUnavailableError(RuntimeError):
     """No offscreen OpenGL context (set ``MUJOCO_GL=egl`` or ``osmesa`` before starting Python) or no video writer."""
 
 
 def render_clip_video(tracker: MujocoTracker, clip: MotionClip, path: str | Path, *, width: int = 640,
-                      height: int = 480, camera: str = "tracking") -> ClipRollout:
-    """Play ``clip`` and write an mp4 of it at the control rate, from MuJoCo's offscreen renderer.
+                      height: int = 480, camera: str = "tracking", ghost: bool = True) -> ClipRollout:
+    """Play ``clip`` and write an mp4 of it at the control rate, from MuJoCo's offscreen renderer; with ``ghost``
+    the reference pose is drawn beside the robot (:func:`add_reference_ghost`).
 
     Raises:
         RenderUnavailableError: when imageio (with imageio-ffmpeg) is missing or no GL context can be created.
@@ -445,6 +489,8 @@ def render_clip_video(tracker: MujocoTracker, clip: MotionClip, path: str | Path
 
     def capture(t: MujocoTracker) -> None:
         renderer.update_scene(t.data, camera=camera)
+        if ghost:
+            add_reference_ghost(renderer.scene, t.model, t.reference_now.body_pos_w[0])
         frames.append(renderer.render().copy())
 
     try:

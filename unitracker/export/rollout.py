@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["EnvRecorder"]
+__all__ = ["EnvRecorder", "PoseRecorder"]
 
 
 class EnvRecorder:
@@ -39,3 +39,31 @@ class EnvRecorder:
         """Write the file; returns its path and the number of frames."""
         frames = self.writer.frame_count
         return self.writer.close(), frames
+
+
+class PoseRecorder:
+    """An ``on_step`` hook for :func:`unitracker.eval.sweep.sweep` that keeps env 0's link positions and its
+    reference's, frame by frame, from the first batch (for :func:`unitracker.eval.figures.save_pose_strip`)."""
+
+    def __init__(self):
+        self._first_batch = None
+        self._robot: list[np.ndarray] = []
+        self._reference: list[np.ndarray] = []
+
+    def __call__(self, env, batch) -> None:
+        if self._first_batch is None:
+            self._first_batch = tuple(batch)
+        if tuple(batch) != self._first_batch:
+            return
+        self._robot.append(env.robot.body_pos_w.numpy()[0].copy())
+        self._reference.append(env.reference.ref_body_pos_w.numpy()[0, 0].copy())
+
+    @property
+    def body_pos_w(self) -> np.ndarray:
+        """The robot's link-origin positions [m], shape [frame_count, body_count, 3], world frame."""
+        return np.stack(self._robot)
+
+    @property
+    def ref_body_pos_w(self) -> np.ndarray:
+        """The reference's, same shape."""
+        return np.stack(self._reference)

@@ -29,12 +29,10 @@ __all__ = ["TorchG1Kinematics", "matrix_from_rot6d", "quat_xyzw_from_matrix", "r
 
 
 def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    """The rotation matrix [3, 3] of a MuJoCo (w, x, y, z) quaternion (normalised first)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(q, dtype=np.float64)[[1, 2, 3, 0]]).as_matrix()
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
