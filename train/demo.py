@@ -8,7 +8,7 @@ else ``checkpoints/teacher.pt`` (privileged observations: Newton only). Steps:
 
 1. Newton (Warp on ``--device``): every clip played once from its first frame, deterministic (no randomisation or
    noise), the policy's mean action; the same clips under plain PD replay as the baseline; per-family table of
-   success rate and MPKPE for both; a USD rollout of the first clips with their reference ghosts, a side-view strip
+   success rate and MPKPE for both; a USD rollout of the first clips with their reference ghosts, a strip
    of the first clip's frames with its ghost (``strip.png``); ``clips.csv``, ``summary.json`` and ``summary.png``
    under ``<out-dir>/newton``.
 2. MuJoCo, for a deployable policy: exported to ONNX (``train/export.py``: contract in the file, parity-checked),

@@ -32,8 +32,8 @@ def save_figure(fig, path: Path | str, *, dpi: int = 110) -> Path:
 
 
 def save_pose_strip(path: Path | str, body_pos_w, ref_body_pos_w, bones, *, fps: float, panel_count: int = 8,
-                    title: str = "") -> Path:
-    """A strip of side views (world x forward, z up) of a robot and its reference ghost at evenly spaced frames.
+                    azimuth_deg: float = 60.0, title: str = "") -> Path:
+    """A strip of views (z up) of a robot and its reference ghost at evenly spaced frames.
 
     Args:
         body_pos_w: The robot's link-origin positions [m], shape [frame_count, body_count, 3], world frame.
@@ -41,6 +41,7 @@ def save_pose_strip(path: Path | str, body_pos_w, ref_body_pos_w, bones, *, fps:
         bones: Body index pairs (parent, child) to join, shape [bone_count, 2].
         fps: Frame rate [Hz] (each panel is labelled with its time).
         panel_count: Panels (fewer for shorter rollouts).
+        azimuth_deg: Viewing direction about z [deg]: 0 looks along world +y (world x to the right), 90 along -x.
         title: Above the strip.
 
     Returns:
@@ -53,14 +54,17 @@ def save_pose_strip(path: Path | str, body_pos_w, ref_body_pos_w, bones, *, fps:
     import numpy as np
 
     robot, ghost, bones = np.asarray(body_pos_w), np.asarray(ref_body_pos_w), np.asarray(bones)
+    azimuth = np.radians(azimuth_deg)
+    across = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])  # the picture's horizontal axis, world frame
     frames = np.unique(np.linspace(0, len(robot) - 1, min(panel_count, len(robot))).round().astype(int))
     fig, axes = plt.subplots(1, len(frames), figsize=(1.6 * len(frames), 2.6), sharey=True, squeeze=False)
     for ax, frame in zip(axes[0], frames):
-        center = ghost[frame, 0, 0]
+        center = ghost[frame, 0] @ across
         for pose, style in ((ghost[frame], dict(color="#4da6ff", alpha=0.55, lw=3.0)),
                             (robot[frame], dict(color="#222222", alpha=1.0, lw=1.6))):
             for parent, child in bones:
-                ax.plot(pose[[parent, child], 0] - center, pose[[parent, child], 2], solid_capstyle="round", **style)
+                ax.plot(pose[[parent, child]] @ across - center, pose[[parent, child], 2], solid_capstyle="round",
+                        **style)
         ax.set_xlim(-0.6, 0.6)
         ax.set_ylim(0.0, 1.5)
         ax.set_aspect("equal")
