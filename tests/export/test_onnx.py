@@ -166,7 +166,10 @@ def test_deploy_stacks_read_the_comma_separated_keys(exported, contract, tmp_pat
     block_sizes = ([f["size"] for f in layout["proprio_fields"]] * layout["history_length"]
                    + [f["size"] for f in layout["future_fields"]] * layout["future_count"])
     assert len(read["observation_names"]) == len(block_sizes) and sum(block_sizes) == read["obs_size"]
-    assert read["observation_names"][0] == "joint_pos_rel[t-2]" and read["observation_names"][-1] == "ref_body_pos_r[t+5]"
+    assert read["observation_names"][0] == "joint_pos_rel[t-2]"
+    assert read["observation_names"][-1] == "ref_body_pos_r[t+5]"
+    assert read["props"]["anchor_body_name"] == "pelvis"
+    assert read["props"]["body_names"].split(",") == list(robot.BODY_NAMES)
     # What such a stack computes from the action agrees with the graph's targets (inside the clip).
     action, target = read["action"], read["joint_target"]
     assert action.shape == target.shape == (4, joint_count)

@@ -25,8 +25,10 @@ Metadata (``metadata_props``) in two dialects side by side:
   [N·m·s/rad], ``action_scale`` [rad per action unit; 0 for a held wrist, so ``default + scale · action`` holds it
   whatever the action], and ``observation_names``, one name per contiguous block of the observation in input order
   (``joint_pos_rel[t-24]`` .. ``last_action[t-0]``, then ``ref_root_height[t+1]`` ..; sizes in the contract's
-  layout). Such a stack computes ``default + scale · action`` itself; the graph's ``joint_target`` also applies the
-  clip at ``±action_clip`` (10 by default, far outside what trained policies output).
+  layout); besides, ``anchor_body_name`` (``pelvis``: the frame the reference terms are expressed in) and
+  ``body_names`` (the 30 bodies of the per-body reference terms, in order). Such a stack computes
+  ``default + scale · action`` itself; the graph's ``joint_target`` also applies the clip at ``±action_clip`` (10 by
+  default, far outside what trained policies output).
 """
 
 from __future__ import annotations
@@ -265,6 +267,8 @@ class PolicyContract:
             "joint_damping": _csv(table["kd"]),
             "action_scale": _csv(table["action_scale"]),
             "observation_names": _csv(observation_names(layout)),
+            "anchor_body_name": robot.ROOT_BODY_NAME,
+            "body_names": _csv(self.body_names),
         }
 
     def _output_table(self, outputs: tuple[str, ...]) -> dict[str, list[float]]:
@@ -334,7 +338,8 @@ def contract_from_env_config(config) -> PolicyContract:
         armature=tuple(m.armature for m in motors), effort_limit=tuple(m.effort_limit for m in motors),
         action_scale=tuple(robot.ACTION_SCALE[n] * config.action.scale_multiplier for n in names),
         action_clip=float(config.action.clip), locked_kp=tuple(m.kp * sim.gain_scale for m in locked),
-        locked_kd=tuple(m.kd * sim.gain_scale for m in locked), control_rate_hz=1.0 / control_dt, physics_rate_hz=1.0 / sim.physics_dt,
+        locked_kd=tuple(m.kd * sim.gain_scale for m in locked), control_rate_hz=1.0 / control_dt,
+        physics_rate_hz=1.0 / sim.physics_dt,
     )
 
 
