@@ -193,8 +193,8 @@ def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
 
 def test_each_ablation_is_one_command_with_its_own_run_dir(student_module):
     commands = [[], ["--arch", "mlp"], ["--cvae.latent-dim", "32"], ["--future-count", "10"],
-                ["--cvae.kl-weight", "0.01"], ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"], ["--cvae.kl-free-nats", "3"],
-                ["--cvae.prior-action-weight", "1"]]
+                ["--cvae.kl-weight", "0.01"], ["--noise-level", "2"], ["--arch", "mlp", "--noise-level", "2"],
+                ["--cvae.kl-free-nats", "3"], ["--cvae.prior-action-weight", "1"]]
     parsed = [parse(student_module, *command) for command in commands]
     default = parsed[0]
     assert default.arch == student_module.StudentArch.CVAE and default.cvae.latent_dim == 64
