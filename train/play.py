@@ -1,7 +1,7 @@
 """Watch a policy track chosen clips in Newton's viewer, each robot beside its reference ghost.
 
     python train/play.py                                             # the shipped student, a window or a USD file
-    python train/play.py --checkpoint checkpoints/teacher.pt --clips proc/kick/001 proc/turn/002 --viewer gl
+    python train/play.py --checkpoint checkpoints/teacher.pt --clips proc/kick/001 proc/turn/002 --viewer gl --loop
     python train/play.py --viewer usd --out out/play.usdc            # a recording, no display needed
     python train/play.py --viewer rerun --out out/play.rrd           # a Rerun recording (needs rerun-sdk)
     python train/play.py --replay --gain-scale 10                    # PD replay of the reference instead
@@ -41,6 +41,8 @@ class Args:
     """The recording of ``usd`` (.usd, .usda, .usdc) or ``rerun`` (saved as .rrd)."""
     spacing: float = 1.5
     """Display distance [m] between neighbouring robots."""
+    loop: bool = False
+    """In a window: play the clips again (from their first frames) until the window is closed."""
     device: str = "cpu"
     """Warp and torch device."""
     gain_scale: float = 1.0
@@ -100,11 +102,14 @@ def main(args: Args, *, viewer=None) -> dict:
     if viewer is None:
         hook = EnvRecorder(args.out, len(clips), list(library.clip_names), fps=1.0 / config.reference.step_dt)
     else:
-        hook = ViewerHook(viewer, env, spacing=args.spacing, fps=1.0 / config.reference.step_dt)
+        hook = ViewerHook(viewer, env, spacing=args.spacing, fps=1.0 / config.reference.step_dt,
+                          realtime=kind == "gl")
+    metrics = []
     try:
         metrics = sweep(env, list(range(len(clips))), policy, on_step=hook, progress="play")
+        while args.loop and viewer is not None:
+            sweep(env, list(range(len(clips))), policy, on_step=hook)
     except ViewerClosed:
-        metrics = []
         print("viewer closed")
     for m in metrics:
         print(f"{m.name}: {'tracked' if m.success else 'failed'} after {m.frames_tracked} of {m.frame_count} "

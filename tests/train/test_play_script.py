@@ -43,3 +43,15 @@ def test_play_draws_robots_and_ghosts_in_a_newton_viewer(train_script, device, t
     paths = [str(p.GetPath()) for p in stage.Traverse()]
     assert any("ghost" in p and "bodies" in p for p in paths) and any("ghost" in p and "bones" in p for p in paths)
     assert any(p.startswith("/root/model/shapes/") for p in paths), "the robot's own model is drawn"
+
+
+def test_play_loops_until_the_viewer_closes(train_script, device, capsys):
+    import newton.viewer
+
+    play = train_script("play")
+    viewer = newton.viewer.ViewerNull(num_frames=230)  # past the clip's 204 frames: the second pass is cut
+    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), seed_count=1, device=device, loop=True),
+                       viewer=viewer)
+    printed = capsys.readouterr().out
+    assert f"{CLIP}: tracked after" in printed and "viewer closed" in printed
+    assert record["frames"] == 230

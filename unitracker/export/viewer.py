@@ -53,15 +53,17 @@ class ViewerHook:
         spacing: Display distance [m] between neighbouring envs along world +y (display only: the viewer's world
             offsets, applied to the ghosts too).
         fps: Control rate [Hz]: frame ``k`` is shown at ``k / fps`` seconds.
+        realtime: Wait before each frame until its time has come (a window; a recording does not wait).
 
     Raises:
         ViewerClosed: from a call, once the viewer's window has been closed.
     """
 
-    def __init__(self, viewer, env, *, spacing: float = 1.5, fps: float = 50.0):
+    def __init__(self, viewer, env, *, spacing: float = 1.5, fps: float = 50.0, realtime: bool = False):
         import warp as wp
 
-        self.viewer, self.fps = viewer, fps
+        self.viewer, self.fps, self.realtime = viewer, fps, realtime
+        self._started: float | None = None
         viewer.set_model(env.sim.model)
         if env.sim.model.world_count > 1:
             viewer.set_world_offsets((0.0, spacing, 0.0))
@@ -91,6 +93,12 @@ class ViewerHook:
             length = np.linalg.norm(ghost[0, self._bones[:, 1]] - ghost[0, self._bones[:, 0]], axis=-1)
             self._bones = self._bones[length > _MIN_BONE_LENGTH]
         viewer = self.viewer
+        if self.realtime:
+            import time
+
+            now = time.perf_counter()
+            self._started = now if self._started is None else self._started
+            time.sleep(max(0.0, self._started + self.frame_count / self.fps - now))
         viewer.begin_frame(self.frame_count / self.fps)
         viewer.log_state(env.sim.state)
         viewer.log_points("ghost/bodies", self._array(ghost), GHOST_RADIUS, _GHOST_COLOR)
