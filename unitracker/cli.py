@@ -43,12 +43,13 @@ def job_script(job: str, scripts_dir: Path = SCRIPTS_DIR) -> Path:
     return script
 
 
-def _summary(script: Path) -> str:
-    """The first line of a script's docstring (read, not imported)."""
+def _summary(script: Path, width: int = 100) -> str:
+    """The first paragraph of a script's docstring (read, not imported), cut to ``width`` characters."""
     import ast
 
     doc = ast.get_docstring(ast.parse(script.read_text(encoding="utf-8"))) or ""
-    return doc.strip().splitlines()[0] if doc.strip() else ""
+    paragraph = " ".join(doc.strip().split("\n\n")[0].split())
+    return paragraph if len(paragraph) <= width else paragraph[:width - 3].rsplit(" ", 1)[0] + " ..."
 
 
 def _usage(scripts_dir: Path) -> str:
