@@ -137,7 +137,7 @@ class RankZeroLogger:
     """
 
     def __init__(self, context: DistributedContext, log_dir: str | os.PathLike | None = None) -> None:
-        """Open the TensorBoard writer on rank 0 when ``log_dir`` is given (needs the ``log`` extra)."""
+        """Open the TensorBoard writer on rank 0 when ``log_dir`` is given."""
         self.context = context
         self.log_dir = log_dir
         self._writer = None
