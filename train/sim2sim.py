@@ -3,7 +3,7 @@
     python train/sim2sim.py --onnx out/policy.onnx --split test
     python train/sim2sim.py --onnx out/policy.onnx --newton-csv out/eval/clips.csv      # + Newton-vs-MuJoCo gaps
     MUJOCO_GL=egl python train/sim2sim.py --onnx out/policy.onnx --video-clip proc/squat/003
-    python train/sim2sim.py --onnx out/policy.onnx --clips proc/squat/003 proc/kick/001  # named clips instead
+    python train/sim2sim.py --onnx out/policy.onnx --split none --clips proc/squat/003 proc/kick/001  # named clips
     python train/sim2sim.py --onnx out/policy.onnx --motions my_clips/ --split none      # your motion files alone
 
 Every clip is played once from its first frame with deployable observations only (the policy file's contract: gains,
