@@ -46,6 +46,7 @@ from unitracker import checks
 from unitracker.env import NOISE_LEVELS, TrackingEnv, student_env_config
 from unitracker.learn.average import WeightAverage
 from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.ppo import PPOConfig
@@ -78,8 +79,8 @@ from unitracker.motion.library import MotionLibrary
 
 @dataclass(frozen=True)
 class Args:
-    student: Path = Path("runs/student/cvae_latent64_future5_kl0.1_noise0/latest/checkpoint.pt")
-    """Checkpoint of the stage-2 student (train/student.py; by default the newest run of the paper's CVAE); unused with
+    student: Path = Path("checkpoints/student.pt")
+    """Checkpoint of the stage-2 student (train/student.py; default: the shipped one); unused with
     ``--from-scratch``."""
     from_scratch: bool = False
     """Train the same residual network with no student (``a_final = ã``): the paper's baseline."""
@@ -298,6 +299,8 @@ def main(args: Args) -> None:
         scalars |= {f"ppo/{k}": v for k, v in stats.items()}
         scalars |= perf_scalars(samples, *times) | {"perf/train_wall_s": wall_s,
                     "adapt/residual_rms": _residual_rms(policy, ppo), "curriculum/penalty_scale": penalty_scale}
+        print_line(iteration_line(iteration + 1, args.iterations, scalars, learner="ppo", seconds=times.seconds),
+                   enabled=context.is_main)
         if evaluate is not None and (iteration + 1) % args.eval_every == 0:
             scalars |= evaluate("eval", lambda o: policy(o["student"]))
             if ema is not None:

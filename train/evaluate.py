@@ -1,7 +1,7 @@
 """Evaluate a policy on a split of the default dataset: every clip from its start, no randomisation or noise.
 
     python train/evaluate.py --checkpoint runs/teacher/latest/checkpoint.pt --split test
-    python train/evaluate.py --policy replay --split test            # the PD-replay baseline
+    python train/evaluate.py --replay --split test                   # the PD-replay baseline
 
 Writes ``clips.csv`` (per clip: the metrics, the failure that ended the clip, root-relative MPKPE, root drift),
 ``summary.json`` (overall, over successful clips, failure counts, per family and per evaluation group: procedural
@@ -31,9 +31,9 @@ _LISTED_CLIPS = 12  # clips named in the message of an empty split
 @dataclass(frozen=True)
 class Args:
     checkpoint: Path | None = None
-    """A checkpoint of train/teacher.py, train/student.py or train/adapt.py (for ``--policy checkpoint``)."""
-    policy: Literal["checkpoint", "replay"] = "checkpoint"
-    """What acts: the checkpoint's policy (its mean), or PD targets set to the reference (no learning)."""
+    """A checkpoint of train/teacher.py, train/student.py or train/adapt.py: its policy (its mean) acts."""
+    replay: bool = False
+    """Instead of a checkpoint, PD targets set to the reference act (no learning: the baseline)."""
     split: Literal["train", "test", "stress"] = "test"
     """Which split of the default dataset."""
     device: str = checks.AUTO_DEVICE
@@ -95,8 +95,8 @@ def main(args: Args) -> None:
     checks.require_positive(env_count=args.env_count, workers=args.workers)
     checks.require_non_negative(seed_count=args.seed_count)
     checks.require_range("noise_level", args.noise_level, min(NOISE_LEVELS), max(NOISE_LEVELS))
-    if args.policy == "checkpoint" and args.checkpoint is None:
-        raise checks.UsageError("--checkpoint is required with --policy checkpoint")
+    if not args.replay and args.checkpoint is None:
+        raise checks.UsageError("--checkpoint is required unless --replay")
     checks.require_file("checkpoint", args.checkpoint)
     checks.require_writable_dir("out_dir", args.out_dir)
     torch.set_flush_denormal(True)
@@ -115,17 +115,17 @@ def main(args: Args) -> None:
     env_count = min(args.env_count, len(clips))
     max_frames = int(library.clip_frame_count.numpy().max())
     base = teacher_env_config(env_count)
-    if args.policy != "replay" and args.checkpoint is not None:
+    if not args.replay and args.checkpoint is not None:
         base = trained_env_config(base, args.checkpoint)  # its windows (an ablation's), gains and action scale
     config = evaluation_config(base, env_count, max_frames=max_frames, noise_level=args.noise_level)
     env = TrackingEnv(config, library, device=device)
-    if args.policy == "replay":
+    if args.replay:
         policy, name = reference_replay_policy(env), "PD replay"
     else:
         if args.checkpoint is None:
-            raise SystemExit("--checkpoint is required with --policy checkpoint")
+            raise SystemExit("give --checkpoint (or --replay for the PD-replay baseline)")
         policy, name = policy_from_checkpoint(args.checkpoint, env, residual=args.residual), str(args.checkpoint)
-    metrics = sweep(env, list(range(len(clips))), policy)
+    metrics = sweep(env, list(range(len(clips))), policy, progress="evaluate")
     families = {clip.name: dataset.manifest.entry(clip.name).family for clip in clips}
     for path in write_report(args.out_dir, metrics, families, title=f"{name} on {args.split} ({len(clips)} clips)"):
         print(f"wrote {path}")
