@@ -193,7 +193,7 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
     if args.eval_only and args.train_only:
         raise checks.UsageError("--eval-only and --train-only exclude each other")
     args = dataclasses.replace(args, device=checks.resolve_device(args.device))
-    checks.require_positive(eval_env_count=args.eval_env_count, log_window=args.log_window)
+    checks.require_positive(env_count=args.env_count, log_window=args.log_window)
     checks.require_non_negative(seed_count=args.seed_count)
     for level in args.noise_levels:
         checks.require_range("noise_levels", level, min(NOISE_LEVELS), max(NOISE_LEVELS))

@@ -142,8 +142,8 @@ def plot_paths(paths: list[RootPath], path: Path) -> None:
 def main(args: Args) -> None:
     checks.require_positive(threads=args.threads)
     checks.require_non_negative(seed_count=args.seed_count)
-    for policy in args.policies:
-        checks.require_file("policies", policy)
+    for policy in args.onnx:
+        checks.require_file("onnx", policy)
     checks.require_writable_dir("out_dir", args.out_dir)
     from unitracker.eval.mujoco_sim import MujocoSimConfig, MujocoTracker, check_clip
     from unitracker.export.onnx import PolicyFileError, load_policy_onnx

@@ -55,8 +55,8 @@ def main(args: Args) -> None:
     args = dataclasses.replace(args, device=checks.resolve_device(args.device))
     checks.require_positive(env_count=args.env_count, gain_scale=args.gain_scale)
     checks.require_non_negative(seed_count=args.seed_count, usd_robots=args.usd_robots)
-    if args.usd is not None:
-        checks.require_writable_file("usd", args.usd)
+    if args.out is not None:
+        checks.require_writable_file("out", args.out)
     from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.eval.metrics import summarize
     from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep

@@ -61,7 +61,7 @@ class Args:
 def main(args: Args) -> None:
     checks.require_positive(threads=args.threads, friction=args.friction, clip_count=args.clip_count)
     checks.require_non_negative(seed_count=args.seed_count)
-    checks.require_file("policy", args.policy)
+    checks.require_file("onnx", args.onnx)
     checks.require_writable_dir("out_dir", args.out_dir)
     if args.video_clip is not None:
         from unitracker.eval.offscreen import prefer_egl
