@@ -154,7 +154,9 @@ def test_each_env_reads_only_its_own_clip(library, device):
     buffers = _run_window(library, device, clip_id, time)
     code = 10.0 * clip_id[:, None]
     last = (counts[clip_id] - 1)[:, None]
-    for values in (buffers.ref_joint_pos.numpy()[..., 0], buffers.ref_body_pos_w.numpy()[..., 0, 0]):
+    # Body positions are stored relative to each clip's anchor (its first root position): add it back.
+    body_x = buffers.ref_body_pos_w.numpy()[..., 0, 0] + library.clip_anchor[clip_id, 0][:, None]
+    for values in (buffers.ref_joint_pos.numpy()[..., 0], body_x):
         assert np.all(values >= code - TOLERANCE) and np.all(values <= code + last + TOLERANCE)
     single = clip_id == 1  # one frame: every window frame is that frame
     only_frame = library.joint_pos.numpy()[library.clip_start.numpy()[1]]

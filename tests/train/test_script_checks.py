@@ -27,8 +27,8 @@ def _no_work(*args, **kwargs):
     ("student", {"keep_every": 3, "save_every": 2}, "not a multiple of --save-every"),
     ("adapt", {"clips": ("a",), "noise_level": -1}, "--noise-level"),
     ("adapt", {"clips": ("a",), "worst": 0}, "--worst must be greater than 0"),
-    ("evaluate", {"policy": "replay", "env_count": 0}, "--env-count"),
-    ("evaluate", {"policy": "replay", "noise_level": 3}, "--noise-level"),
+    ("evaluate", {"replay": True, "env_count": 0}, "--env-count"),
+    ("evaluate", {"replay": True, "noise_level": 3}, "--noise-level"),
 ])
 def test_bad_arguments_stop_before_the_work(script, changes, message, train_script, monkeypatch, tmp_path):
     module = train_script(script)
@@ -48,7 +48,7 @@ def test_evaluate_refuses_an_unwritable_out_dir_before_the_sweep(where, train_sc
     blocker.write_text("not a directory")
     out_dir = blocker if where == "file" else blocker / "eval"
     with pytest.raises(checks.UsageError, match="--out-dir"):
-        module.main(module.Args(policy="replay", device="cpu", out_dir=out_dir))
+        module.main(module.Args(replay=True, device="cpu", out_dir=out_dir))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
@@ -93,7 +93,7 @@ def test_an_empty_split_says_which_clips_went_where(train_script, env_clips, tmp
     module = train_script("evaluate")
     clip = dataclasses.replace(env_clips[0], name="walk")  # this name's hash puts it in train
     save_clip(clip, tmp_path / "walk.npz")
-    args = module.Args(policy="replay", device="cpu", split="test", families=(), motions=(tmp_path / "walk.npz",),
+    args = module.Args(replay=True, device="cpu", split="test", families=(), motions=(tmp_path / "walk.npz",),
                        out_dir=tmp_path / "eval")
     expected = r"the test split is empty: of 1 clips, 1 train, 0 test.*walk .*-> train"
     with pytest.raises(checks.UsageError, match=expected):

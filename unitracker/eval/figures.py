@@ -76,3 +76,43 @@ def save_pose_strip(path: Path | str, body_pos_w, ref_body_pos_w, bones, *, fps:
         fig.suptitle(title + "  (robot: dark, reference ghost: blue)", fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def save_gait_figure(path: Path | str, clip, contacts, *, title: str) -> Path:
+    """A locomotion clip seen from above and over time: the pelvis path with the feet's contact positions, and the
+    feet's contacts (bars) beside the pelvis height.
+
+    Args:
+        clip: A :class:`unitracker.motion.clip.MotionClip`.
+        contacts: Whether each foot (left, right) is on the ground, shape [T, 2], bool.
+        title: Figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from unitracker import robot
+
+    feet = robot.index_of(robot.BODY_NAMES, robot.FEET_BODY_NAMES)
+    t = np.arange(clip.frame_count) / clip.fps
+    fig, (top, timeline) = plt.subplots(1, 2, figsize=(10, 3.6), gridspec_kw={"width_ratios": [1.0, 1.4]})
+    top.plot(clip.root_pos_w[:, 0], clip.root_pos_w[:, 1], color="0.3", lw=1.2, label="pelvis")
+    for f, (colour, name) in enumerate(zip(("tab:blue", "tab:red"), ("left", "right"))):
+        down = clip.body_pos_w[contacts[:, f], feet[f]]
+        top.scatter(down[:, 0], down[:, 1], s=4, color=colour, label=f"{name} foot down")
+    top.set_aspect("equal", adjustable="datalim")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.legend(fontsize=7, loc="best")
+    for f, colour in enumerate(("tab:blue", "tab:red")):
+        timeline.fill_between(t, f + 0.1, f + 0.9, where=contacts[:, f], color=colour, step="mid", lw=0)
+    timeline.set_yticks([0.5, 1.5], ["left", "right"])
+    timeline.set_xlabel("time [s]")
+    height = timeline.twinx()
+    height.plot(t, clip.root_pos_w[:, 2], color="0.2", lw=1.0)
+    height.set_ylabel("pelvis height [m]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)

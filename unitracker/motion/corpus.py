@@ -1,7 +1,8 @@
 """The motion corpus: the procedural families at scale, the locomotion families included.
 
 The embedded default set (25 seeds of each quasi-static family) is what the tests and the demo use; the corpus is
-what a universal teacher trains on. It is deterministic (clips are functions of family and seed), cached in the
+what a universal teacher trains on: with the real clips, it also holds time warps of the real training clips and
+procedural arm motions over their lower bodies (:func:`real_derivatives`). It is deterministic (clips are functions of family and seed), cached in the
 user cache like the default set, and generated in parallel, so that a fresh GPU machine rebuilds it in about two
 minutes on 16 cores rather than carrying it.
 """
@@ -13,7 +14,8 @@ from dataclasses import dataclass
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.generator.families import FAMILIES, LOCOMOTION_FAMILIES
 
-__all__ = ["CorpusConfig", "EvaluationGroup", "corpus_clips", "evaluation_group"]
+__all__ = ["REAL_COMPOSITIONS_PER_CLIP", "REAL_WARP_FACTORS", "CorpusConfig", "EvaluationGroup", "corpus_clips",
+           "evaluation_group", "evaluation_group_of_clip", "real_derivatives"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,15 @@ def evaluation_group(family: str) -> str:
     return EvaluationGroup.OTHER
 
 
+def evaluation_group_of_clip(name: str) -> str:
+    """The :class:`EvaluationGroup` of a clip by its dataset name (``proc/<family>/<seed>``, ``amp/<stem>``)."""
+    if name.startswith("amp/"):
+        return EvaluationGroup.REAL
+    if name.startswith("proc/"):
+        return evaluation_group("proc/" + name.split("/")[1])
+    return EvaluationGroup.OTHER
+
+
 def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, ...] | None = None, workers: int = 1,
                  cache: bool = True) -> list[MotionClip]:
     """The corpus's procedural clips, quasi-static families first (see
@@ -78,3 +89,49 @@ def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, 
         clips += generate_default_clips(seed_count=config.locomotion_seed_count, families=locomotion, cache=cache,
                                         workers=workers, skip_failures=True)
     return clips
+
+
+REAL_WARP_FACTORS: tuple[float, ...] = (0.8, 0.9, 1.1, 1.25)
+"""Speed factors of the time warps of every real training clip in the corpus."""
+REAL_COMPOSITIONS_PER_CLIP = 1
+"""Upper bodies of procedural arm clips laid over each real training clip in the corpus."""
+
+
+def real_derivatives(real: list[MotionClip], procedural: list[MotionClip], *, test_stems: tuple[str, ...],
+                     stress_stems: tuple[str, ...]) -> tuple[list[MotionClip], list[str]]:
+    """Time warps of the real training clips (:data:`REAL_WARP_FACTORS`) and compositions of procedural arm
+    motions over their lower bodies, with a note for each that fails its gates.
+
+    Only clips whose source stem is neither a test nor a stress stem are derived from, so the test clips keep no
+    relatives in training (a derivative falls in its source's split group anyway). The upper bodies come from the
+    ``arms`` clips of the procedural training split, picked by a hash of the real clip's name.
+
+    Returns:
+        ``(derived clips, notes)``.
+    """
+    import zlib
+
+    from unitracker.motion.augment import AugmentationRejected, compose, time_warp
+    from unitracker.motion.dataset import Split, build_manifest
+    from unitracker.motion.mirror import MIRROR_SUFFIX
+
+    held_out = set(test_stems) | set(stress_stems)
+    sources = [c for c in real if c.name.removeprefix("amp/").removesuffix(MIRROR_SUFFIX) not in held_out]
+    arms = [c for c in procedural if c.name.startswith("proc/arms/")]
+    if arms:
+        train_arms = set(build_manifest(arms).names(Split.TRAIN))
+        arms = [c for c in arms if c.name in train_arms]
+    derived, notes = [], []
+    for clip in sources:
+        for factor in REAL_WARP_FACTORS:
+            try:
+                derived.append(time_warp(clip, factor))
+            except AugmentationRejected as e:
+                notes.append(f"left out {e.clip_name}: {'; '.join(e.violations)}")
+        for k in range(REAL_COMPOSITIONS_PER_CLIP if arms else 0):
+            upper = arms[zlib.crc32(f"{clip.name}:{k}".encode()) % len(arms)]
+            try:
+                derived.append(compose(upper, clip))
+            except AugmentationRejected as e:
+                notes.append(f"left out {e.clip_name}: {'; '.join(e.violations)}")
+    return derived, notes

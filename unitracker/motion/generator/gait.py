@@ -271,38 +271,38 @@ def _height_profile(times: np.ndarray, steps: list[Step], style: GaitStyle, fps:
 
 
 def _running_height(times: np.ndarray, steps: list[Step], style: GaitStyle, fps: float) -> np.ndarray:
-    """CoM height [m] of a run: a half-sine vertical support while a foot is down and none in flight, whose
-    impulse over each period (one stance start to the next) equals the weight's, integrated twice, drift removed.
-    Frames before the first touchdown and after the last stance stay at :attr:`GaitStyle.com_height`."""
-    # Stance intervals: each landed foot until its next lift-off, two steps later (the run's first lift-off, from
-    # rest, is left out: a run's planner cuts its clip from the periodic middle).
+    """CoM height [m] of a run, sampled from its continuous solution: in each period (one touchdown to the next)
+    a half-sine vertical support over the stance whose impulse equals the weight's over the period, then a
+    ballistic flight, starting each stance with the downward speed the flight ends with, so that every period
+    returns to its start. Frames before the first touchdown and after the last stance stay at
+    :attr:`GaitStyle.com_height`."""
     stance_time = steps[0].land - steps[2].lift if len(steps) > 2 else 0.2
     starts = [s.land for s in steps]
+    # Each landed foot stands until its next lift-off, two steps later.
     ends = [steps[k + 2].lift if k + 2 < len(steps) else steps[k].land + max(stance_time, 0.1)
             for k in range(len(steps))]
-    support = np.zeros(len(times))
+    height = np.zeros(len(times))
+    active = np.zeros(len(times), dtype=bool)
     for k, (a, b) in enumerate(zip(starts, ends)):
-        following = starts[k + 1] if k + 1 < len(starts) else a + (starts[k] - starts[k - 1])
-        inside = (times >= a) & (times < b)
-        if not inside.any():
-            continue
-        u = (times[inside] - a) / max(b - a, 1e-6)
-        pulse = np.sin(np.pi * u)
-        # Scaled so that the frames of one period sum to the weight's impulse exactly (a drift-free height).
-        period_frames = int(((times >= a) & (times < following)).sum())
-        support[inside] = GRAVITY * period_frames * pulse / pulse.sum()
-    active = (times >= starts[0]) & (times < ends[-1])
-    acc = np.where(active, support - GRAVITY, 0.0)
-    # Integrated so that the central second difference at frame t (what the gates measure) is acc[t].
-    velocity = np.concatenate([[0.0], np.cumsum(acc[:-1])]) / fps
-    height = np.cumsum(velocity) / fps
-    z = np.full(len(times), style.com_height)
-    if active.sum() > 2:
-        t = times[active]
-        slope, intercept = np.polyfit(t, height[active], 1)
-        wave = height[active] - (slope * t + intercept)
-        z[active] = style.com_height + wave - wave.mean()
-    return z
+        following = starts[k + 1] if k + 1 < len(starts) else b
+        stance, flight = max(b - a, 1e-6), max(following - b, 0.0)
+        inside = (times >= a) & (times < following)
+        tau = times[inside] - a
+        v0 = -0.5 * GRAVITY * flight  # the speed a symmetric flight lands with
+        peak = GRAVITY * (stance + flight) / stance * 0.5 * np.pi
+        on = tau < stance
+        z = np.empty_like(tau)
+        ts = tau[on]
+        z[on] = v0 * ts + peak * (stance / np.pi) * (ts - (stance / np.pi) * np.sin(np.pi * ts / stance)) \
+            - 0.5 * GRAVITY * ts**2
+        tf = tau[~on] - stance  # after take-off: up at -v0, ballistic (the take-off height equals the touchdown's)
+        z[~on] = -v0 * tf - 0.5 * GRAVITY * tf**2
+        height[inside] = z
+        active |= inside
+    out = np.full(len(times), style.com_height)
+    if active.any():
+        out[active] = style.com_height + height[active] - height[active].mean()
+    return out
 
 
 def gait_plan(*, start_xy: np.ndarray, start_yaw: float, half_width: float, toe_out: float, steps: list[Step],
