@@ -55,7 +55,8 @@ def _build(cases: dict, rng: np.random.Generator) -> dict:
     pos = rng.normal(size=(e, BODY_COUNT, 3)) + [0.0, 0.0, 0.8]
     yaw = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi, (e, BODY_COUNT)))
     data = {"pos": pos, "quat": yaw, "ref_pos": pos + rng.normal(scale=0.01, size=pos.shape),
-            "finite": np.ones(e, bool), "action_finite": np.ones(e, bool), "overflow": np.zeros(e, np.int32), "ref_done": np.zeros(e, bool),
+            "finite": np.ones(e, bool), "action_finite": np.ones(e, bool), "overflow": np.zeros(e, np.int32),
+            "ref_done": np.zeros(e, bool),
             "step": np.full(e, 3, np.int32)}
     axes = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0], "z": [0.0, 0.0, 1.0]}
     for i, (conditions, _) in enumerate(cases.values()):

@@ -45,7 +45,8 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
     ``summary.json`` holds the metrics over all clips and over the successful ones (whose ``success_rate`` is still
     that of all clips), the count of each failure
     termination (``{"tracking": 3, "fall": 1}``), the metrics per family and per evaluation group
-    (:func:`unitracker.motion.corpus.evaluation_group`: procedural static, locomotion, whole-body, real). ``keypoints.csv``: per keypoint,
+    (:func:`unitracker.motion.corpus.evaluation_group`: procedural static, locomotion, whole-body, real).
+    ``keypoints.csv``: per keypoint,
     the mean distance and the mean signed offset (forward, left, up, in the reference's heading frame) over every
     tracked frame, in mm.
 

@@ -70,7 +70,9 @@ def quat_slerp(q0: wp.quat, q1: wp.quat, blend: float):
     """Spherical interpolation along the shortest arc, unit norm; returns ``q0`` unchanged at ``blend == 0``.
 
     ``q1`` is flipped into ``q0``'s hemisphere first, so clips need not be sign-continuous. Nearly equal
-    orientations use normalised lerp, which equals slerp there to float32 precision.
+    orientations use normalised lerp, which equals slerp there to float32 precision. Kept instead of
+    ``wp.quat_slerp`` because the MuJoCo deploy-observation builder (:mod:`unitracker.eval.mujoco_obs`) repeats these
+    exact branches, so that no sim-to-sim gap comes from interpolation.
     """
     if blend == 0.0:
         return q0

@@ -78,16 +78,20 @@ class MotionClip:
         return self.body_quat_w[:, 0]
 
 
+def _rotations(*quats: np.ndarray):
+    """scipy Rotations of (x, y, z, w) quaternions broadcast together, flattened, and the broadcast shape."""
+    from scipy.spatial.transform import Rotation
+
+    arrays = np.broadcast_arrays(*(np.asarray(q, dtype=np.float64) for q in quats))
+    shape = arrays[0].shape[:-1]
+    return [Rotation.from_quat(np.array(q.reshape(-1, 4))) for q in arrays], shape  # writable copies for scipy
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` of (x, y, z, w) quaternions, broadcast over leading axes."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
+    """Hamilton product ``a ⊗ b`` of unit (x, y, z, w) quaternions, broadcast over leading axes (scipy's
+    composition, which keeps the product's sign)."""
+    (ra, rb), shape = _rotations(a, b)
+    return (ra * rb).as_quat().reshape(*shape, 4)
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -97,9 +101,12 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``v`` rotated by the unit (x, y, z, w) quaternions ``q``, broadcast over leading axes."""
-    u, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    from scipy.spatial.transform import Rotation
+
+    q, v = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    shape = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+    rotation = Rotation.from_quat(np.array(np.broadcast_to(q, (*shape, 4)).reshape(-1, 4)))
+    return rotation.apply(np.array(np.broadcast_to(v, (*shape, 3)).reshape(-1, 3))).reshape(*shape, 3)
 
 
 def quat_continuous(q: np.ndarray) -> np.ndarray:
@@ -115,13 +122,9 @@ def quat_continuous(q: np.ndarray) -> np.ndarray:
 
 
 def _quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vector [rad] of unit (x, y, z, w) quaternions (shortest arc)."""
-    q = np.where(q[..., 3:4] < 0.0, -q, q)
-    v, w = q[..., :3], np.clip(q[..., 3], -1.0, 1.0)
-    s = np.linalg.norm(v, axis=-1)
-    angle = 2.0 * np.arctan2(s, w)
-    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
-    return v * scale[..., None]
+    """Rotation vector [rad] of unit (x, y, z, w) quaternions (shortest arc, angle in [0, π])."""
+    (rotation,), shape = _rotations(q)
+    return rotation.as_rotvec().reshape(*shape, 3)
 
 
 def finite_difference_velocities(

@@ -2,9 +2,9 @@
 
 The embedded default set (25 seeds of each quasi-static family) is what the tests and the demo use; the corpus is
 what a universal teacher trains on: with the real clips, it also holds time warps of the real training clips and
-procedural arm motions over their lower bodies (:func:`real_derivatives`). It is deterministic (clips are functions of family and seed), cached in the
-user cache like the default set, and generated in parallel, so that a fresh GPU machine rebuilds it in about two
-minutes on 16 cores rather than carrying it.
+procedural arm motions over their lower bodies (:func:`real_derivatives`). It is deterministic (clips are functions
+of family and seed), cached in the user cache like the default set, and generated in parallel, so that a fresh GPU
+machine rebuilds it in about a minute and a half on 16 cores rather than carrying it.
 """
 
 from __future__ import annotations

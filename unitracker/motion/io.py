@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import os
-import tempfile
 import zipfile
 from enum import Enum
 from pathlib import Path
@@ -37,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from unitracker import robot
+from unitracker.fileio import write_atomic
 from unitracker.motion.clip import FRAME_FIELDS, MotionClip, quat_continuous
 from unitracker.motion.validate import (
     MotionFileError,
@@ -524,25 +523,6 @@ def load_motion_files(paths, *, csv_fps: float = CSV_DEFAULT_FPS, kinematics=Non
             file_of[clip.name] = file
             clips.append(clip)
     return clips
-
-
-def write_atomic(path: str | Path, write) -> None:
-    """Write through ``write(binary_file)`` into a temporary file beside ``path``, then rename it over ``path``.
-
-    A crash or an exception leaves the previous content of ``path`` (if any) untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_clip(clip: MotionClip, path: str | Path, *, file_format: FileFormat = FileFormat.UNITRACKER) -> Path:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -175,22 +173,12 @@ def _load_cached(family: str, seed: int, fps: float) -> MotionClip | None:
 
 
 def _store(family: str, seed: int, fps: float, solved: IKResult) -> None:
-    """Write the IK solution a clip was built from, atomically (a temporary file renamed over the target)."""
-    path = _cache_path(family, seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, version=np.array(GENERATOR_VERSION), source_digest=np.array(source_digest()),
-                     fps=np.array(fps), root_pos=solved.root_pos, root_quat_xyzw=solved.root_quat_xyzw,
-                     joint_pos=solved.joint_pos)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; a cache is not
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write the IK solution a clip was built from, atomically."""
+    from unitracker.fileio import write_atomic
+
+    write_atomic(_cache_path(family, seed), lambda f: np.savez(
+        f, version=np.array(GENERATOR_VERSION), source_digest=np.array(source_digest()), fps=np.array(fps),
+        root_pos=solved.root_pos, root_quat_xyzw=solved.root_quat_xyzw, joint_pos=solved.joint_pos))
 
 
 def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | None:
