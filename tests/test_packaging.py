@@ -66,3 +66,12 @@ def test_the_unitracker_command_is_declared_and_resolves():
     target = _pyproject()["project"]["scripts"]["unitracker"]
     module, function = target.split(":")
     assert callable(getattr(importlib.import_module(module), function))
+
+
+def test_this_install_imports_what_training_logs_with():
+    """Under ``.ci/run`` this suite runs in a fresh venv made by the README's test command: that install imports the
+    logger's packages (``train/teacher.py`` opens a tensorboard writer and a progress bar)."""
+    import importlib
+
+    for name in ("tensorboard", "torch.utils.tensorboard", "tqdm"):
+        importlib.import_module(name)

@@ -61,12 +61,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.close(os.open(temp, os.O_CREAT | os.O_EXCL | os.O_WRONLY | getattr(os, "O_BINARY", 0), _TEMP_MODE))
     try:
         yield temp
-        _fsync_file(temp)
+        _fsync(temp, os.O_RDONLY | getattr(os, "O_BINARY", 0))
         os.replace(temp, path)
     except BaseException:
         temp.unlink(missing_ok=True)
         raise
-    _fsync_directory(path.parent)
+    _fsync(path.parent)
 
 
 def write_latest(directory: str | os.PathLike) -> Path:
@@ -126,23 +126,11 @@ def _process_alive(pid: int) -> bool:
     return True
 
 
-def _fsync_file(path: Path) -> None:
+def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:
+    """Persist a file's content, or a directory's entries (the rename itself, on POSIX); a no-op where the path
+    cannot be opened so (directories on Windows)."""
     try:
-        descriptor = os.open(path, os.O_RDONLY | getattr(os, "O_BINARY", 0))
-    except OSError:
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)
-
-
-def _fsync_directory(directory: Path) -> None:
-    """Persist the rename itself (POSIX); a no-op where directories cannot be opened."""
-    try:
-        descriptor = os.open(directory, os.O_RDONLY)
+        descriptor = os.open(path, flags)
     except OSError:
         return
     try:
