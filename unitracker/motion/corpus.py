@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from unitracker.motion.clip import MotionClip
-from unitracker.motion.generator.families import FAMILIES, LOCOMOTION_FAMILIES
+from unitracker.motion.generator.families import FAMILIES, LOCOMOTION_FAMILIES, WHOLE_BODY_FAMILIES
 
 __all__ = ["REAL_COMPOSITIONS_PER_CLIP", "REAL_WARP_FACTORS", "CorpusConfig", "EvaluationGroup", "corpus_clips",
            "evaluation_group", "evaluation_group_of_clip", "real_derivatives"]
@@ -27,6 +27,9 @@ class CorpusConfig:
     locomotion_seed_count: int = 100
     """Seeds of each locomotion family (:data:`~unitracker.motion.generator.families.LOCOMOTION_FAMILIES`); 8–16 s
     each, with 1 m or more of root travel in all but the turns in place."""
+    whole_body_seed_count: int = 60
+    """Seeds of each whole-body family (:data:`~unitracker.motion.generator.families.WHOLE_BODY_FAMILIES`: deep
+    squats, reaching to the floor, walks with kicks, dance steps)."""
 
 
 class EvaluationGroup:
@@ -40,8 +43,9 @@ class EvaluationGroup:
     ALL = (STATIC, LOCOMOTION, WHOLE_BODY, REAL, OTHER)
 
 
-_WHOLE_BODY: frozenset[str] = frozenset({"kick", "lunge", "bow", "blend"})
-"""Quasi-static families that move the whole body through large ranges (reported with the whole-body group)."""
+_WHOLE_BODY: frozenset[str] = frozenset({"kick", "lunge", "bow", "blend", *WHOLE_BODY_FAMILIES})
+"""Families that move the whole body through large ranges (reported as the whole-body group): the default set's kicks,
+lunges, bows and blends, and the corpus's whole-body families."""
 
 
 def evaluation_group(family: str) -> str:
@@ -69,7 +73,7 @@ def evaluation_group_of_clip(name: str) -> str:
 
 def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, ...] | None = None, workers: int = 1,
                  cache: bool = True) -> list[MotionClip]:
-    """The corpus's procedural clips, quasi-static families first (see
+    """The corpus's procedural clips, quasi-static families first, then locomotion, then whole-body (see
     :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``). The few seeds that
     no attempt makes pass the gates are left out (the same ones every time).
 
@@ -78,16 +82,18 @@ def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, 
     """
     from unitracker.motion.generator import generate_default_clips
 
-    static = tuple(f for f in FAMILIES if families is None or f in families)
-    locomotion = tuple(f for f in LOCOMOTION_FAMILIES if families is None or f in families)
-    unknown = set(families or ()) - set(static) - set(locomotion)
+    parts = ((FAMILIES, config.static_seed_count), (LOCOMOTION_FAMILIES, config.locomotion_seed_count),
+             (WHOLE_BODY_FAMILIES, config.whole_body_seed_count))
+    known = FAMILIES + LOCOMOTION_FAMILIES + WHOLE_BODY_FAMILIES
+    unknown = set(families or ()) - set(known)
     if unknown:
-        raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(FAMILIES + LOCOMOTION_FAMILIES)}")
-    clips = generate_default_clips(seed_count=config.static_seed_count, families=static, cache=cache,
-                                   workers=workers, skip_failures=True) if static else []
-    if locomotion:
-        clips += generate_default_clips(seed_count=config.locomotion_seed_count, families=locomotion, cache=cache,
-                                        workers=workers, skip_failures=True)
+        raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(known)}")
+    clips: list[MotionClip] = []
+    for names, seed_count in parts:
+        chosen = tuple(f for f in names if families is None or f in families)
+        if chosen:
+            clips += generate_default_clips(seed_count=seed_count, families=chosen, cache=cache, workers=workers,
+                                            skip_failures=True)
     return clips
 
 

@@ -8,12 +8,12 @@ import numpy as np
 
 from unitracker.motion.generator import families_static as static
 from unitracker.motion.generator import families_stepping as stepping
-from unitracker.motion.generator.families_locomotion import LOCOMOTION_PLANNERS, Planner
+from unitracker.motion.generator.families_locomotion import LOCOMOTION_PLANNERS, WHOLE_BODY_PLANNERS, Planner
 from unitracker.motion.generator.geometry import RobotGeometry
 from unitracker.motion.generator.plan import MotionBuilder, Plan
 from unitracker.motion.generator.style import Stance, Writer, sample_stance
 
-__all__ = ["ALL_FAMILIES", "FAMILIES", "FINAL_REST", "LOCOMOTION_FAMILIES", "Family", "MAX_DURATION", "MIN_DURATION",
+__all__ = ["ALL_FAMILIES", "FAMILIES", "FINAL_REST", "LOCOMOTION_FAMILIES", "WHOLE_BODY_FAMILIES", "Family", "MAX_DURATION", "MIN_DURATION",
            "build_plan", "family_spec"]
 
 MIN_DURATION = 4.0
@@ -63,14 +63,23 @@ _FAMILIES = (
 _LOCOMOTION = tuple(Family(name, None, 8.0, planner=planner, max_duration=16.0, dynamic=True)
                     for name, planner in LOCOMOTION_PLANNERS.items())
 
+_WHOLE_BODY = (
+    Family("deep_squat", static.write_deep_squat, 4.0),
+    Family("floor_reach", static.write_floor_reach, 4.0),
+    *(Family(name, None, 8.0, planner=planner, max_duration=14.0, dynamic=True)
+      for name, planner in WHOLE_BODY_PLANNERS.items()),
+)
+
 FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES)
 """Names of the quasi-static procedural families of the embedded default set, in a fixed order."""
 LOCOMOTION_FAMILIES: tuple[str, ...] = tuple(f.name for f in _LOCOMOTION)
 """Names of the dynamically balanced locomotion families (the corpus), in a fixed order."""
-ALL_FAMILIES: tuple[str, ...] = FAMILIES + LOCOMOTION_FAMILIES
+WHOLE_BODY_FAMILIES: tuple[str, ...] = tuple(f.name for f in _WHOLE_BODY)
+"""Names of the whole-body families of the corpus: deep squats, reaching to the floor, walks with kicks, dance steps."""
+ALL_FAMILIES: tuple[str, ...] = FAMILIES + LOCOMOTION_FAMILIES + WHOLE_BODY_FAMILIES
 """Every family."""
 
-_BY_NAME = {f.name: f for f in _FAMILIES + _LOCOMOTION}
+_BY_NAME = {f.name: f for f in _FAMILIES + _LOCOMOTION + _WHOLE_BODY}
 _PARTS = tuple(f for f in _FAMILIES if f.writer is not None)
 
 

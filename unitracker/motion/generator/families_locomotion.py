@@ -28,9 +28,10 @@ import dataclasses
 from unitracker.motion.generator.gait import GaitStyle, footsteps, gait_plan
 from unitracker.motion.generator.geometry import RobotGeometry
 from unitracker.motion.generator.plan import Plan
-from unitracker.motion.generator.style import uniform
+from unitracker import robot
+from unitracker.motion.generator.style import SIDES, arm, pick, uniform
 
-__all__ = ["LOCOMOTION_PLANNERS", "Planner", "walking_cadence", "walking_com_height"]
+__all__ = ["LOCOMOTION_PLANNERS", "Planner", "WHOLE_BODY_PLANNERS", "walking_cadence", "walking_com_height"]
 
 Planner = Callable[[np.random.Generator, float, RobotGeometry, float, float], Plan]
 """``plan(rng, scale, geometry, fps, duration)``: one clip's plan; ``scale`` multiplies its speeds and amplitudes."""
@@ -218,6 +219,59 @@ def _march_travel(rng, scale, geometry, fps, duration) -> Plan:
     return _plan(rng, geometry, fps, moves, step_time, step_time * rng.uniform(0.15, 0.25), style)
 
 
+def _kick_walk(rng, scale, geometry, fps, duration) -> Plan:
+    """A slow walk (0.2–0.5 m/s) with a front kick every two to four steps: the swing foot reaches 0.15–0.3 m
+    ahead and as high in mid-swing, the swing lasting longer, the arms out for balance."""
+    speed = uniform(rng, 0.2, 0.5, scale)
+    step_time, double = _timed(rng, speed, cadence=rng.uniform(70.0, 85.0))
+    count = _step_count(duration, step_time)
+    length = speed * step_time
+    moves = np.stack([length * _ramp(count), np.zeros(count), np.zeros(count)], axis=-1)
+    style = dataclasses.replace(_walk_style(rng, scale, speed, length), arm_out=uniform(rng, 0.25, 0.4))
+    width = rng.uniform(0.1, 0.13)
+    toe_out = rng.uniform(0.0, 0.06)
+    steps = footsteps(np.zeros(2), 0.0, moves, np.full(count, step_time), first_foot=int(rng.integers(2)),
+                      half_width=width, toe_out=toe_out, start_time=_SETTLE + _SHIFT, lift_delay=double)
+    every = int(rng.integers(2, 5))
+    steps = [dataclasses.replace(s, kick=uniform(rng, 0.15, 0.3, scale)) if 0 < k < len(steps) - 1 and k % every == 0
+             else s for k, s in enumerate(steps)]
+    return gait_plan(start_xy=np.zeros(2), start_yaw=0.0, half_width=width, toe_out=toe_out, steps=steps,
+                     duration=steps[-1].land + _SHIFT + _SETTLE, style=style, geometry=geometry, fps=fps,
+                     settle=_SHIFT)
+
+
+def _dance(rng, scale, geometry, fps, duration) -> Plan:
+    """Dance basics with arm choreography: a box step (forward, side, back, side), side-to-side step-touches or a
+    cha-cha-like rock and triple step, 85–110 steps/min, the arms waving in time."""
+    pattern = pick(rng, ("box", "side_to_side", "cha_cha"))
+    size = uniform(rng, 0.15, 0.28, scale)
+    step_time, double = _timed(rng, 0.3, cadence=rng.uniform(85.0, 110.0))
+    count = _step_count(duration, step_time)
+    if pattern == "box":
+        unit = [(size, 0.0), (0.0, -size), (-size, 0.0), (0.0, size)]
+    elif pattern == "side_to_side":
+        unit = [(0.0, size), (0.0, size), (0.0, -size), (0.0, -size)]
+    else:
+        unit = [(size, 0.0), (-size, 0.0), (0.0, 0.5 * size), (0.0, 0.5 * size), (0.0, -0.5 * size),
+                (0.0, -0.5 * size)]
+    moves = np.array([[*unit[k % len(unit)], 0.0] for k in range(count)])
+    moves[:, :2] *= np.minimum(1.0, 0.5 * (np.arange(count) + 1))[:, None]
+    style = dataclasses.replace(_walk_style(rng, scale, 0.3, size), heel_strike=0.0, toe_off=0.0, arm_swing=0.0)
+    plan = _plan(rng, geometry, fps, moves, step_time, double, style)
+    # Arm choreography: both arms wave at the step rate, out of phase, raised sideways and forward.
+    t = np.arange(plan.frame_count) / fps
+    beat = np.sin(np.pi * t / step_time + rng.uniform(0.0, 2.0 * np.pi))
+    envelope = np.clip(np.minimum(t - _SETTLE, t[-1] - t - _SETTLE), 0.0, 1.0)
+    lift, sweep = uniform(rng, 0.3, 0.9, scale), uniform(rng, 0.2, 0.6, scale)
+    joints = np.array(plan.joint_target)
+    for k, side in enumerate(SIDES):
+        sign = 1.0 if k == 0 else -1.0
+        for name, value in arm(side, pitch=-sweep * beat * sign * envelope, roll=lift * envelope,
+                               elbow=0.4 * envelope).items():
+            joints[:, robot.JOINT_NAMES.index(name)] += value
+    return dataclasses.replace(plan, joint_target=joints)
+
+
 _RUN_PAD = 5
 """Steps planned before and after a run's clip and cut off, so that the cart-table solution inside is periodic."""
 
@@ -263,3 +317,9 @@ LOCOMOTION_PLANNERS: dict[str, Planner] = {
     "run": _run,
 }
 """The locomotion planners by family name."""
+
+WHOLE_BODY_PLANNERS: dict[str, Planner] = {
+    "kick_walk": _kick_walk,
+    "dance": _dance,
+}
+"""The whole-body planners of gaits (stepping with kicks, dance steps), by family name."""

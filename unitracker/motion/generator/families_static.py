@@ -11,7 +11,8 @@ from unitracker.motion.generator.plan import MotionBuilder
 from unitracker.motion.generator.profiles import envelope, plateau
 from unitracker.motion.generator.style import SIDES, add_arm_style, arm, leg, local_time, merge, pick, ramp_for, uniform
 
-__all__ = ["write_arms", "write_bow", "write_idle_sway", "write_squat", "write_torso", "write_weight_shift"]
+__all__ = ["write_arms", "write_bow", "write_deep_squat", "write_floor_reach", "write_idle_sway", "write_squat", "write_torso",
+           "write_weight_shift"]
 
 TAU = 2.0 * np.pi
 
@@ -178,3 +179,44 @@ def write_bow(b: MotionBuilder, rng: np.random.Generator, scale: float, duration
         for side in SIDES:
             b.add_joints(frames, arm(side, pitch=-reach, elbow=-0.5 * reach))
     add_arm_style(b, frames, rng, scale)
+
+
+def write_deep_squat(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
+    """Deep squats, heels flat: knees to 1.5–2.1 rad (the pelvis near 0.45 m), the torso leaning forward and the arms
+    reaching ahead to keep the CoM over the feet (the ankles' 0.87 rad of dorsiflexion bound the depth)."""
+    frames = b.hold(duration)
+    t = local_time(b, frames)
+    ramp = ramp_for(duration)
+    depth = _repetitions(t, duration, (2.5, 4.5), rng, ramp)
+    knee = uniform(rng, 1.5, 2.1, scale) * depth
+    lean = uniform(rng, 0.25, 0.45, scale) * depth
+    b.add_joints(frames, merge(*(leg(s, hip_pitch=-knee / 2 - lean, knee=knee, ankle_pitch=-0.4 * knee)
+                                 for s in SIDES)))
+    b.add_root(frames, pitch=lean)
+    reach = uniform(rng, 0.8, 1.4, scale) * depth
+    for side in SIDES:
+        b.add_joints(frames, arm(side, pitch=-reach, elbow=-0.3 * reach))
+
+
+def write_floor_reach(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
+    """Bending down to reach the floor: hips and waist pitched forward, knees bent, arms down towards the ground
+    in front of the feet, one or two reaches."""
+    frames = b.hold(duration)
+    t = local_time(b, frames)
+    ramp = ramp_for(duration)
+    count = int(rng.integers(1, 3))
+    edges = np.linspace(0.0, duration, count + 1)
+    for i in range(count):
+        phase = (t - edges[i]) / (edges[i + 1] - edges[i])
+        shape = plateau(phase, uniform(rng, 0.3, 0.42), start=min(0.05, ramp / duration))
+        hips = uniform(rng, 1.0, 1.4, scale) * shape
+        knee = uniform(rng, 0.8, 1.5, scale) * shape
+        waist = uniform(rng, 0.35, 0.5, scale) * shape
+        b.add_joints(frames, merge(*(leg(s, hip_pitch=-hips - knee / 2, knee=knee, ankle_pitch=-knee / 2)
+                                     for s in SIDES)))
+        b.add_joints(frames, {"waist_pitch_joint": waist})
+        b.add_root(frames, pitch=hips)
+        # The arms hang towards the floor: forward by about the torso's own pitch (hips and waist).
+        reach = (hips + waist) * rng.uniform(0.8, 1.0)
+        for side in SIDES:
+            b.add_joints(frames, arm(side, pitch=-reach, roll=0.1 * shape))

@@ -44,6 +44,9 @@ class Step:
     """Landing yaw of the foot [rad]."""
     forward: float
     """Forward component [m] of the foot's move in its landing heading frame (negative: a backward step)."""
+    kick: float = 0.0
+    """Forward reach [m] of a kick in mid-swing, beyond the straight path (0: a plain step); the foot also rises by
+    as much and points its toes."""
 
 
 @dataclass(frozen=True)
@@ -207,8 +210,12 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         pos[swinging, :2] = lift_pos[None, :2] + across[:, None] * (land_pos[:2] - lift_pos[:2])[None]
         pos[swinging, 2] = (lift_pos[2] + minimum_jerk(s) * (land_pos[2] - lift_pos[2]) + style.apex * bump(s)
                             + clearance)
+        if step.kick > 0.0:  # out and up in mid-swing, toes pointed, back in before landing
+            kick = step.kick * bump(s) ** 2
+            pos[swinging, :2] += kick[:, None] * rotz(step.yaw)[:2, 0][None]
+            pos[swinging, 2] += kick
         yaw[swinging] = heading + across * (step.yaw - heading)
-        pitch[swinging] = toe + minimum_jerk(s) * (-strike - toe)
+        pitch[swinging] = toe + minimum_jerk(s) * (-strike - toe) + (0.6 * bump(s) ** 2 if step.kick > 0.0 else 0.0)
         contact[swinging] = False
         # After landing: flat at the new pose (the heel rocker of the next stance overwrites its first frames).
         after = times >= step.land
