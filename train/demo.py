@@ -99,7 +99,7 @@ def main(args: Args) -> None:
     from unitracker.env.config import trained_env_config
     from unitracker.eval.metrics import summarize
     from unitracker.eval.policies import policy_from_checkpoint
-    from unitracker.eval.report import summary_line, write_report
+    from unitracker.eval.report import group_table, summary_line, write_report
     from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
     from unitracker.eval.figures import save_pose_strip
     from unitracker.export.rollout import EnvRecorder, PoseRecorder
@@ -162,6 +162,7 @@ def main(args: Args) -> None:
             b = summarize([replayed[i] for i in index])
             line += f" | {100 * b.success_rate:>7.1f} {b.mpkpe_mm:>8.1f}"
         print(line)
+    print(group_table(json.loads((args.out_dir / "newton" / "summary.json").read_text())))
     result = {"policy": str(checkpoint), "newton": summary_line(tracked),
               "pd_replay": summary_line(replayed) if replayed else None, "mujoco": None}
 
