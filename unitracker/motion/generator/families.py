@@ -13,8 +13,8 @@ from unitracker.motion.generator.geometry import RobotGeometry
 from unitracker.motion.generator.plan import MotionBuilder, Plan
 from unitracker.motion.generator.style import Stance, Writer, sample_stance
 
-__all__ = ["ALL_FAMILIES", "FAMILIES", "FINAL_REST", "LOCOMOTION_FAMILIES", "WHOLE_BODY_FAMILIES", "Family", "MAX_DURATION", "MIN_DURATION",
-           "build_plan", "family_spec"]
+__all__ = ["ALL_FAMILIES", "FAMILIES", "FINAL_REST", "LOCOMOTION_FAMILIES", "WHOLE_BODY_FAMILIES", "Family",
+           "MAX_DURATION", "MIN_DURATION", "build_plan", "family_spec"]
 
 MIN_DURATION = 4.0
 """Shortest clip [s]."""

@@ -11,8 +11,8 @@ from unitracker.motion.generator.plan import MotionBuilder
 from unitracker.motion.generator.profiles import envelope, plateau
 from unitracker.motion.generator.style import SIDES, add_arm_style, arm, leg, local_time, merge, pick, ramp_for, uniform
 
-__all__ = ["write_arms", "write_bow", "write_deep_squat", "write_floor_reach", "write_idle_sway", "write_squat", "write_torso",
-           "write_weight_shift"]
+__all__ = ["write_arms", "write_bow", "write_deep_squat", "write_floor_reach", "write_idle_sway", "write_squat",
+           "write_torso", "write_weight_shift"]
 
 TAU = 2.0 * np.pi
 
