@@ -158,8 +158,10 @@ def write_weight_shift(b: MotionBuilder, rng: np.random.Generator, scale: float,
     add_arm_style(b, frames, rng, scale)
 
 
-def write_bow(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
-    """Bows and reaching down: pelvis pitched forward at the hips, waist pitch, knees bent, arms down/forward."""
+def _bends(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float, *, rise: tuple[float, float],
+           hips: tuple[float, float], knee: tuple[float, float], waist: tuple[float, float], arms) -> slice:
+    """One or two bends forward at the hips and waist with the knees bent (flat feet), each a plateau; ``arms(shape,
+    hips, waist)`` gives each bend's ``(pitch, roll, elbow)`` arm offsets [rad]. Returns the frames."""
     frames = b.hold(duration)
     t = local_time(b, frames)
     ramp = ramp_for(duration)
@@ -167,17 +169,29 @@ def write_bow(b: MotionBuilder, rng: np.random.Generator, scale: float, duration
     edges = np.linspace(0.0, duration, count + 1)
     for i in range(count):
         phase = (t - edges[i]) / (edges[i + 1] - edges[i])
-        shape = plateau(phase, uniform(rng, 0.25, 0.42), start=min(0.05, ramp / duration))
-        hips = uniform(rng, 0.15, 0.6, scale) * shape
-        knee = uniform(rng, 0.0, 0.45, scale) * shape
-        waist = uniform(rng, 0.05, 0.45, scale) * shape
-        b.add_joints(frames, merge(*(leg(s, hip_pitch=-hips - knee / 2, knee=knee, ankle_pitch=-knee / 2)
-                                     for s in SIDES)))
-        b.add_joints(frames, {"waist_pitch_joint": waist})
-        b.add_root(frames, pitch=hips)
-        reach = uniform(rng, 0.0, 1.0, scale) * shape
+        shape = plateau(phase, uniform(rng, *rise), start=min(0.05, ramp / duration))
+        bend = uniform(rng, *hips, scale) * shape
+        bent_knee = uniform(rng, *knee, scale) * shape
+        lean = uniform(rng, *waist, scale) * shape
+        b.add_joints(frames, merge(*(leg(s, hip_pitch=-bend - bent_knee / 2, knee=bent_knee,
+                                         ankle_pitch=-bent_knee / 2) for s in SIDES)))
+        b.add_joints(frames, {"waist_pitch_joint": lean})
+        b.add_root(frames, pitch=bend)
+        pitch, roll, elbow = arms(shape, bend, lean)
         for side in SIDES:
-            b.add_joints(frames, arm(side, pitch=-reach, elbow=-0.5 * reach))
+            b.add_joints(frames, arm(side, pitch=pitch, roll=roll, elbow=elbow))
+    return frames
+
+
+def write_bow(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
+    """Bows and reaching down: pelvis pitched forward at the hips, waist pitch, knees bent, arms down/forward."""
+
+    def arms(shape, hips, waist):
+        reach = uniform(rng, 0.0, 1.0, scale) * shape
+        return -reach, 0.0, -0.5 * reach
+
+    frames = _bends(b, rng, scale, duration, rise=(0.25, 0.42), hips=(0.15, 0.6), knee=(0.0, 0.45),
+                    waist=(0.05, 0.45), arms=arms)
     add_arm_style(b, frames, rng, scale)
 
 
@@ -201,22 +215,9 @@ def write_deep_squat(b: MotionBuilder, rng: np.random.Generator, scale: float, d
 def write_floor_reach(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
     """Bending down to reach the floor: hips and waist pitched forward, knees bent, arms down towards the ground
     in front of the feet, one or two reaches."""
-    frames = b.hold(duration)
-    t = local_time(b, frames)
-    ramp = ramp_for(duration)
-    count = int(rng.integers(1, 3))
-    edges = np.linspace(0.0, duration, count + 1)
-    for i in range(count):
-        phase = (t - edges[i]) / (edges[i + 1] - edges[i])
-        shape = plateau(phase, uniform(rng, 0.3, 0.42), start=min(0.05, ramp / duration))
-        hips = uniform(rng, 1.0, 1.4, scale) * shape
-        knee = uniform(rng, 0.8, 1.5, scale) * shape
-        waist = uniform(rng, 0.35, 0.5, scale) * shape
-        b.add_joints(frames, merge(*(leg(s, hip_pitch=-hips - knee / 2, knee=knee, ankle_pitch=-knee / 2)
-                                     for s in SIDES)))
-        b.add_joints(frames, {"waist_pitch_joint": waist})
-        b.add_root(frames, pitch=hips)
+
+    def arms(shape, hips, waist):
         # The arms hang towards the floor: forward by about the torso's own pitch (hips and waist).
-        reach = (hips + waist) * rng.uniform(0.8, 1.0)
-        for side in SIDES:
-            b.add_joints(frames, arm(side, pitch=-reach, roll=0.1 * shape))
+        return -(hips + waist) * rng.uniform(0.8, 1.0), 0.1 * shape, 0.0
+
+    _bends(b, rng, scale, duration, rise=(0.3, 0.42), hips=(1.0, 1.4), knee=(0.8, 1.5), waist=(0.35, 0.5), arms=arms)
