@@ -84,3 +84,23 @@ def test_a_clip_far_from_the_origin_scores_as_at_the_origin(env_clips, device):
     assert shifted.mpkpe_mm == pytest.approx(near.mpkpe_mm, abs=SAME_SCORE_MM)
     assert shifted.acc_dist == pytest.approx(near.acc_dist, rel=1e-6)
     assert shifted.root_drift_m == pytest.approx(near.root_drift_m, abs=SAME_SCORE_MM / 1000.0)
+
+
+def test_a_two_minute_clip_is_played_to_its_end(device):
+    """Evaluation plays a clip of 2 minutes whole: no episode limit, time-out or tolerance cuts it (the robot stands
+    in the default pose under stiff PD replay, and the sweep tracks every one of its 6,001 frames)."""
+    import numpy as np
+
+    from unitracker.motion.fk import clip_from_joints
+    from unitracker.motion.generator.plan import default_posture
+
+    frame_count = 6001
+    standing = clip_from_joints("stand/120s", 50.0, np.tile([0.0, 0.0, robot.DEFAULT_ROOT_HEIGHT], (frame_count, 1)),
+                                np.tile([0.0, 0.0, 0.0, 1.0], (frame_count, 1)),
+                                np.tile(default_posture(), (frame_count, 1)), source="test", licence="test")
+    library = MotionLibrary.from_clips([standing], device=device)
+    config = evaluation_config(teacher_env_config(1, gain_scale=10.0), 1, max_frames=frame_count)
+    assert config.termination.max_episode_steps >= frame_count
+    env = TrackingEnv(config, library, device=device)
+    (played,) = sweep(env, [0], reference_replay_policy(env))
+    assert played.frames_tracked == frame_count and played.success, played
