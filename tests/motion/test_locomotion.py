@@ -160,6 +160,10 @@ def test_every_new_family_makes_gated_clips_for_five_seeds():
     feet = robot.index_of(robot.BODY_NAMES, robot.FEET_BODY_NAMES)
     kicks = [c for c in clips if "/kick_walk/" in c.name]
     assert all(float(c.body_pos_w[:, feet, 2].max()) > 0.2 for c in kicks), "each walk kicks a foot above 0.2 m"
+    for hop in (c for c in clips if "/hop/" in c.name):
+        report = gate_report(hop, limits=DYNAMIC_LIMITS)
+        assert report.flight_frame_count > 0.1 * hop.frame_count, hop.name
+        assert float(hop.body_pos_w[:, feet, 2].max()) - robot_geometry().sole_height < 0.1, "small hops"
 
 
 def test_corpus_evaluation_groups():

@@ -272,6 +272,61 @@ def _dance(rng, scale, geometry, fps, duration) -> Plan:
     return dataclasses.replace(plan, joint_target=joints)
 
 
+_HOP_PAD = 3
+"""Hops planned before and after a hopping clip and cut off (the cart-table solution inside is periodic)."""
+
+
+def _hops(rng, scale, geometry, fps, duration) -> Plan:
+    """Small two-footed hops: flights of 0.12–0.2 s (the CoM 1.8–4.9 cm above take-off, the feet up to 6 cm), in place
+    or travelling up to 0.12 m per hop, stances of 0.22–0.3 s, the arms lifting in flight; cut between two
+    mid-stances."""
+    from unitracker.motion.generator.gait import stance_flight_height
+    from unitracker.motion.generator.lipm import com_for_zmp
+    from unitracker.motion.generator.plan import default_posture
+    from unitracker.motion.generator.profiles import bump, minimum_jerk, plateau
+
+    flight = uniform(rng, 0.12, 0.2, scale)
+    stance = rng.uniform(0.22, 0.3)
+    period = stance + flight
+    travel = uniform(rng, 0.0, 0.12, scale) if rng.random() < 0.6 else 0.0
+    count = max(3, int(duration / period)) + 2 * _HOP_PAD
+    width = rng.uniform(0.1, 0.13)
+    frame_count = int(round(count * period * fps)) + 1
+    times = np.arange(frame_count) / fps
+    hop = np.minimum((times // period).astype(int), count - 1)
+    tau = times - hop * period
+    airborne = tau >= stance
+    s = np.clip((tau - stance) / flight, 0.0, 1.0)
+    # Feet: both move ahead by the hop's travel in flight and rise by about the CoM's rise (clearing the floor at
+    # once, as a run's feet do).
+    forward = travel * (hop + np.where(airborne, minimum_jerk((s - 0.05) / 0.9), 0.0))
+    rise = 0.125 * 9.81 * flight**2
+    lift = np.where(airborne, 0.8 * rise * bump(s) + 0.02 * plateau(s, 0.15), 0.0)
+    foot_pos = np.zeros((frame_count, 2, 3))
+    foot_pos[..., 0] = forward[:, None]
+    foot_pos[:, 0, 1], foot_pos[:, 1, 1] = width, -width
+    foot_pos[..., 2] = geometry.sole_height + lift[:, None]
+    centre_x = float(geometry.sole_centre_b[:, 0].mean())
+    zmp_xy = np.stack([forward + centre_x, np.zeros(frame_count)], axis=-1)
+    com_height = rng.uniform(0.58, 0.63)
+    com_z = com_height + stance_flight_height(tau, stance, flight)
+    com_z += com_height - com_z.mean()
+    com_xy = com_for_zmp(zmp_xy, com_z, fps)
+    joints = np.repeat(default_posture()[None], frame_count, 0)
+    raise_arms = uniform(rng, 0.2, 0.6, scale) * np.where(airborne, bump(s), 0.0)
+    for k, side in enumerate(SIDES):
+        for name, value in arm(side, pitch=-raise_arms, roll=0.15).items():
+            joints[:, robot.JOINT_NAMES.index(name)] += value
+    plan = Plan(fps=fps, joint_target=joints, root_rpy=np.zeros((frame_count, 3)), foot_pos=foot_pos,
+                foot_rpy=np.zeros((frame_count, 2, 3)), planted=np.repeat(~airborne[:, None], 2, axis=1),
+                orientation_release=np.zeros((frame_count, 2)), com_xy=com_xy, com_z=com_z)
+
+    def mid_stance(k: int) -> int:
+        return int(round((k * period + 0.5 * stance) * fps))
+
+    return plan.frames(mid_stance(_HOP_PAD), mid_stance(count - _HOP_PAD) + 1)
+
+
 _RUN_PAD = 5
 """Steps planned before and after a run's clip and cut off, so that the cart-table solution inside is periodic."""
 
@@ -321,5 +376,6 @@ LOCOMOTION_PLANNERS: dict[str, Planner] = {
 WHOLE_BODY_PLANNERS: dict[str, Planner] = {
     "kick_walk": _kick_walk,
     "dance": _dance,
+    "hop": _hops,
 }
-"""The whole-body planners of gaits (stepping with kicks, dance steps), by family name."""
+"""The whole-body planners of gaits (stepping with kicks, dance steps, two-footed hops), by family name."""

@@ -22,7 +22,7 @@ from unitracker.motion.generator.plan import Plan, default_posture
 from unitracker.motion.generator.profiles import bump, minimum_jerk, plateau, rot_rpy, rotz
 from unitracker.motion.generator.style import SIDES, arm, merge
 
-__all__ = ["GaitStyle", "Step", "footsteps", "gait_plan"]
+__all__ = ["GaitStyle", "Step", "footsteps", "gait_plan", "stance_flight_height"]
 
 _RUN_CLEARANCE = 0.025
 """Height [m] a running swing foot gains over the first 12 % of its swing (and loses over the last)."""
@@ -277,6 +277,22 @@ def _height_profile(times: np.ndarray, steps: list[Step], style: GaitStyle, fps:
     return z + 0.5 * amplitude * ramp_in * ramp_out * wave
 
 
+def stance_flight_height(tau: np.ndarray, stance: float, flight: float) -> np.ndarray:
+    """CoM height [m] relative to touchdown at times ``tau`` [s] into one period of ``stance`` [s] with a half-sine
+    vertical support whose impulse is the weight's over the period, then ``flight`` [s] ballistic: each stance starts
+    with the downward speed a symmetric flight lands with, so the period returns to its start."""
+    v0 = -0.5 * GRAVITY * flight
+    peak = GRAVITY * (stance + flight) / stance * 0.5 * np.pi
+    on = tau < stance
+    z = np.empty_like(tau, dtype=np.float64)
+    ts = tau[on]
+    z[on] = v0 * ts + peak * (stance / np.pi) * (ts - (stance / np.pi) * np.sin(np.pi * ts / stance)) \
+        - 0.5 * GRAVITY * ts**2
+    tf = tau[~on] - stance  # after take-off: up at -v0, ballistic (the take-off height equals the touchdown's)
+    z[~on] = -v0 * tf - 0.5 * GRAVITY * tf**2
+    return z
+
+
 def _running_height(times: np.ndarray, steps: list[Step], style: GaitStyle, fps: float) -> np.ndarray:
     """CoM height [m] of a run, sampled from its continuous solution: in each period (one touchdown to the next)
     a half-sine vertical support over the stance whose impulse equals the weight's over the period, then a
@@ -292,19 +308,8 @@ def _running_height(times: np.ndarray, steps: list[Step], style: GaitStyle, fps:
     active = np.zeros(len(times), dtype=bool)
     for k, (a, b) in enumerate(zip(starts, ends)):
         following = starts[k + 1] if k + 1 < len(starts) else b
-        stance, flight = max(b - a, 1e-6), max(following - b, 0.0)
         inside = (times >= a) & (times < following)
-        tau = times[inside] - a
-        v0 = -0.5 * GRAVITY * flight  # the speed a symmetric flight lands with
-        peak = GRAVITY * (stance + flight) / stance * 0.5 * np.pi
-        on = tau < stance
-        z = np.empty_like(tau)
-        ts = tau[on]
-        z[on] = v0 * ts + peak * (stance / np.pi) * (ts - (stance / np.pi) * np.sin(np.pi * ts / stance)) \
-            - 0.5 * GRAVITY * ts**2
-        tf = tau[~on] - stance  # after take-off: up at -v0, ballistic (the take-off height equals the touchdown's)
-        z[~on] = -v0 * tf - 0.5 * GRAVITY * tf**2
-        height[inside] = z
+        height[inside] = stance_flight_height(times[inside] - a, max(b - a, 1e-6), max(following - b, 0.0))
         active |= inside
     out = np.full(len(times), style.com_height)
     if active.any():
