@@ -37,7 +37,8 @@ class Family:
     stance: Stance = Stance.DEFAULT
     """Range of the initial stance width."""
     planner: Planner | None = None
-    """Plans a whole clip from a footstep plan instead of a writer (the locomotion families)."""
+    """Plans a whole clip (from footsteps, or hops) instead of a writer (the locomotion and gait-like whole-body
+    families)."""
     max_duration: float = MAX_DURATION
     """Longest clip [s] the family draws."""
     dynamic: bool = False
@@ -75,7 +76,8 @@ FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES)
 LOCOMOTION_FAMILIES: tuple[str, ...] = tuple(f.name for f in _LOCOMOTION)
 """Names of the dynamically balanced locomotion families (the corpus), in a fixed order."""
 WHOLE_BODY_FAMILIES: tuple[str, ...] = tuple(f.name for f in _WHOLE_BODY)
-"""Names of the whole-body families of the corpus: deep squats, reaching to the floor, walks with kicks, dance steps."""
+"""Names of the whole-body families of the corpus: deep squats, reaching to the floor, walks with kicks, dance steps,
+small hops."""
 ALL_FAMILIES: tuple[str, ...] = FAMILIES + LOCOMOTION_FAMILIES + WHOLE_BODY_FAMILIES
 """Every family."""
 

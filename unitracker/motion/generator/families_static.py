@@ -58,17 +58,26 @@ def write_idle_sway(b: MotionBuilder, rng: np.random.Generator, scale: float, du
     add_arm_style(b, frames, rng, scale)
 
 
-def write_squat(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
-    """Squats and half-squats: knee k, hip −k/2, ankle −k/2 (flat feet), optionally arms forward and a lean."""
+def _squats(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float, *,
+            period: tuple[float, float], knee: tuple[float, float], lean: tuple[float, float],
+            ankle_share: float) -> tuple[slice, np.ndarray]:
+    """Repeated squats with flat feet: knee k, hip −k/2 − lean, ankle −``ankle_share``·k, the pelvis pitched by the
+    lean. Returns the frames and the depth profile in [0, 1]."""
     frames = b.hold(duration)
     t = local_time(b, frames)
-    ramp = ramp_for(duration)
-    depth = _repetitions(t, duration, (1.8, 4.0), rng, ramp)
-    knee = uniform(rng, 0.2, 0.85, scale) * depth
-    lean = uniform(rng, 0.0, 0.2, scale) * depth
-    b.add_joints(frames, merge(*(leg(s, hip_pitch=-knee / 2 - lean, knee=knee, ankle_pitch=-knee / 2)
+    depth = _repetitions(t, duration, period, rng, ramp_for(duration))
+    bend = uniform(rng, *knee, scale) * depth
+    tilt = uniform(rng, *lean, scale) * depth
+    b.add_joints(frames, merge(*(leg(s, hip_pitch=-bend / 2 - tilt, knee=bend, ankle_pitch=-ankle_share * bend)
                                  for s in SIDES)))
-    b.add_root(frames, pitch=lean)
+    b.add_root(frames, pitch=tilt)
+    return frames, depth
+
+
+def write_squat(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
+    """Squats and half-squats: knee k, hip −k/2, ankle −k/2 (flat feet), optionally arms forward and a lean."""
+    frames, depth = _squats(b, rng, scale, duration, period=(1.8, 4.0), knee=(0.2, 0.85), lean=(0.0, 0.2),
+                            ankle_share=0.5)
     if rng.uniform() < 0.6:
         reach = uniform(rng, 0.3, 1.3, scale) * depth
         for side in SIDES:
@@ -198,15 +207,8 @@ def write_bow(b: MotionBuilder, rng: np.random.Generator, scale: float, duration
 def write_deep_squat(b: MotionBuilder, rng: np.random.Generator, scale: float, duration: float) -> None:
     """Deep squats, heels flat: knees to 1.5–2.1 rad (the pelvis near 0.45 m), the torso leaning forward and the arms
     reaching ahead to keep the CoM over the feet (the ankles' 0.87 rad of dorsiflexion bound the depth)."""
-    frames = b.hold(duration)
-    t = local_time(b, frames)
-    ramp = ramp_for(duration)
-    depth = _repetitions(t, duration, (2.5, 4.5), rng, ramp)
-    knee = uniform(rng, 1.5, 2.1, scale) * depth
-    lean = uniform(rng, 0.25, 0.45, scale) * depth
-    b.add_joints(frames, merge(*(leg(s, hip_pitch=-knee / 2 - lean, knee=knee, ankle_pitch=-0.4 * knee)
-                                 for s in SIDES)))
-    b.add_root(frames, pitch=lean)
+    frames, depth = _squats(b, rng, scale, duration, period=(2.5, 4.5), knee=(1.5, 2.1), lean=(0.25, 0.45),
+                            ankle_share=0.4)
     reach = uniform(rng, 0.8, 1.4, scale) * depth
     for side in SIDES:
         b.add_joints(frames, arm(side, pitch=-reach, elbow=-0.3 * reach))

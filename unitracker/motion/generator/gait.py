@@ -164,6 +164,21 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
     contact = np.ones(frame_count, dtype=bool)
     roll = np.zeros(frame_count)
     mine = [s for s in steps if s.foot == foot]
+
+    def rock(rocking: np.ndarray, angle: np.ndarray, flat_xy: np.ndarray, flat_yaw: float, pivot_b: np.ndarray):
+        """Pitch the foot by ``angle`` [rad] over the frames ``rocking`` about its sole point ``pivot_b``, which stays
+        where it lies when the foot is flat at ``flat_xy``, ``flat_yaw``."""
+        pivot_w = np.array([*flat_xy, 0.0]) + rotz(flat_yaw) @ (pivot_b * [1, 1, 0])
+        count = int(rocking.sum())
+        pitch[rocking] = angle
+        pos[rocking] = _pivot_origin(np.repeat(pivot_w[None], count, 0), np.full(count, flat_yaw), angle, pivot_b)
+
+    def heel_rocker(arrived: float, strike: float, flat_xy: np.ndarray, flat_yaw: float, within: np.ndarray):
+        """From touchdown at ``arrived`` [s], the toe-up ``strike`` [rad] rolls flat about the heel."""
+        rocking = within & (times >= arrived) & (times < arrived + style.rocker_time)
+        u = np.clip((times[rocking] - arrived) / style.rocker_time, 0.0, 1.0)
+        rock(rocking, -strike * (1.0 - minimum_jerk(u)), flat_xy, flat_yaw, heel_b)
+
     xy, heading, arrived = np.asarray(start_xy, dtype=np.float64), float(start_yaw), 0.0
     strike_prev = 0.0
     forward_prev = 0.0
@@ -174,27 +189,17 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         # Stance before this lift: heel rocker after the last touchdown, ZMP roll, toe rocker before lift-off.
         stance = (times >= arrived) & (times < step.lift)
         if i > 0 and strike_prev > 0.0:
-            u = np.clip((times - arrived) / style.rocker_time, 0.0, 1.0)
-            rocking = stance & (times < arrived + style.rocker_time)
-            p = -strike_prev * (1.0 - minimum_jerk(u[rocking]))
-            heel_w = np.array([*xy, 0.0]) + rotz(heading) @ (heel_b * [1, 1, 0])
-            pitch[rocking] = p
-            pos[rocking] = _pivot_origin(np.repeat(heel_w[None], rocking.sum(), 0), np.full(rocking.sum(), heading),
-                                         p, heel_b)
+            heel_rocker(arrived, strike_prev, xy, heading, stance)
         if toe > 0.0:
-            u = np.clip((times - (step.lift - style.rocker_time)) / style.rocker_time, 0.0, 1.0)
             rocking = stance & (times >= step.lift - style.rocker_time)
-            p = toe * minimum_jerk(u[rocking])
-            toe_w = np.array([*xy, 0.0]) + rotz(heading) @ (toe_b * [1, 1, 0])
-            pitch[rocking] = p
-            pos[rocking] = _pivot_origin(np.repeat(toe_w[None], rocking.sum(), 0), np.full(rocking.sum(), heading),
-                                         p, toe_b)
-        stance_length = max(step.lift - arrived, 1e-6)
-        u = np.clip((times - arrived) / stance_length, 0.0, 1.0)
-        direction = forward_prev if i else step.forward
-        scale = float(np.clip(abs(direction) / style.reference_step, 0.0, 1.0)) * np.sign(direction)
-        along = scale * (-style.zmp_heel + (style.zmp_heel + style.zmp_toe) * u) if i else 0.0 * u
-        roll[stance] = centre_x + np.asarray(along)[stance] if i else centre_x
+            u = np.clip((times[rocking] - (step.lift - style.rocker_time)) / style.rocker_time, 0.0, 1.0)
+            rock(rocking, toe * minimum_jerk(u), xy, heading, toe_b)
+        if i == 0:
+            roll[stance] = centre_x  # the first stance stands still
+        else:
+            u = np.clip((times[stance] - arrived) / max(step.lift - arrived, 1e-6), 0.0, 1.0)
+            scale = float(np.clip(abs(forward_prev) / style.reference_step, 0.0, 1.0)) * np.sign(forward_prev)
+            roll[stance] = centre_x + scale * (-style.zmp_heel + (style.zmp_heel + style.zmp_toe) * u)
         # Swing from the lift-off pose to the landing pose.
         lift_pos = _pivot_origin((np.array([*xy, 0.0]) + rotz(heading) @ (toe_b * [1, 1, 0]))[None],
                                  np.array([heading]), np.array([toe]), toe_b)[0]
@@ -225,13 +230,7 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         roll[after] = centre_x
         xy, heading, arrived, strike_prev, forward_prev = np.asarray(step.xy), step.yaw, step.land, strike, step.forward
     if mine and strike_prev > 0.0:
-        rocking = (times >= arrived) & (times < arrived + style.rocker_time)
-        u = np.clip((times[rocking] - arrived) / style.rocker_time, 0.0, 1.0)
-        p = -strike_prev * (1.0 - minimum_jerk(u))
-        heel_w = np.array([*xy, 0.0]) + rotz(heading) @ (heel_b * [1, 1, 0])
-        pitch[rocking] = p
-        pos[rocking] = _pivot_origin(np.repeat(heel_w[None], rocking.sum(), 0), np.full(rocking.sum(), heading), p,
-                                     heel_b)
+        heel_rocker(arrived, strike_prev, xy, heading, np.ones(frame_count, dtype=bool))
     return _FootTrack(pos=pos, pitch=pitch, yaw=yaw, contact=contact, roll=roll)
 
 
@@ -259,13 +258,13 @@ def _weights(times: np.ndarray, steps: list[Step], settle: float) -> np.ndarray:
     return np.stack([1.0 - right, right], axis=-1)
 
 
-def _height_profile(times: np.ndarray, steps: list[Step], style: GaitStyle, fps: float) -> np.ndarray:
+def _height_profile(times: np.ndarray, steps: list[Step], style: GaitStyle) -> np.ndarray:
     """CoM height [m] per frame."""
     z = np.full(len(times), style.com_height)
     if not steps:
         return z
     if style.running:
-        return _running_height(times, steps, style, fps)
+        return _running_height(times, steps, style)
     # Walking: highest at mid single support, lowest in double support; amplitude with the step length.
     mids = np.array([(s.lift + s.land) / 2.0 for s in steps])
     amps = np.array([style.bob * min(abs(s.forward) / style.reference_step, 1.0) for s in steps])
@@ -293,7 +292,7 @@ def stance_flight_height(tau: np.ndarray, stance: float, flight: float) -> np.nd
     return z
 
 
-def _running_height(times: np.ndarray, steps: list[Step], style: GaitStyle, fps: float) -> np.ndarray:
+def _running_height(times: np.ndarray, steps: list[Step], style: GaitStyle) -> np.ndarray:
     """CoM height [m] of a run, sampled from its continuous solution: in each period (one touchdown to the next)
     a half-sine vertical support over the stance whose impulse equals the weight's over the period, then a
     ballistic flight, starting each stance with the downward speed the flight ends with, so that every period
@@ -350,7 +349,7 @@ def gait_plan(*, start_xy: np.ndarray, start_yaw: float, half_width: float, toe_
     total = weights.sum(axis=1, keepdims=True)
     weights = np.where(total > 0.0, weights / np.maximum(total, 1e-9), 0.5)
     zmp_xy = weights[:, :1] * points[0] + weights[:, 1:] * points[1]
-    com_z = _height_profile(times, steps, style, fps)
+    com_z = _height_profile(times, steps, style)
     com_xy = com_for_zmp(zmp_xy, com_z, fps, start_xy=zmp_xy[0], end_xy=zmp_xy[-1])
 
     heading = np.unwrap(np.stack([t.yaw for t in tracks], axis=-1), axis=0).mean(axis=1)

@@ -23,7 +23,7 @@ import numpy as np
 from unitracker import robot
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.generator.geometry import RobotGeometry, robot_geometry
-from unitracker.motion.generator.lipm import GRAVITY, zmp
+from unitracker.motion.generator.lipm import GRAVITY, second_difference, zmp
 
 __all__ = ["DYNAMIC_LIMITS", "GateLimits", "GateReport", "convex_hull", "gate_report", "support_margin"]
 
@@ -37,8 +37,8 @@ class GateLimits:
     max_slip: float = 0.002
     """Largest horizontal motion of a sole point of a foot in contact, between consecutive frames [m/frame]."""
     min_com_margin: float = 0.01
-    """Smallest distance [m] of the centre-of-mass ground projection inside the support polygon. It applies to
-    every family: all of them are planned quasi-statically (the weight moves before a foot lifts)."""
+    """Smallest distance [m] of the centre-of-mass ground projection inside the support polygon (quasi-static
+    gates: those families move the weight before a foot lifts)."""
     min_joint_limit_margin: float = 0.01
     """Smallest distance [rad] of any joint from its MJCF limits."""
     max_joint_speed_ratio: float = 0.8
@@ -262,9 +262,8 @@ def gate_report(clip: MotionClip, *, limits: GateLimits = GateLimits(),
     flight = ~contact.any(axis=1)
     flight[[0, -1]] = False
     flight_error = 0.0
-    if flight.any():
-        acc = np.zeros_like(com)
-        acc[1:-1] = (com[2:] - 2.0 * com[1:-1] + com[:-2]) * clip.fps**2
+    if flight.any():  # the end frames, whose second differences are copies, are never flight frames here
+        acc = second_difference(com, clip.fps)
         flight_error = float(np.linalg.norm(acc[flight] - np.array([0.0, 0.0, -GRAVITY]), axis=-1).max())
 
     limits_q = geometry.kinematics.joint_limits

@@ -181,12 +181,13 @@ def _store(family: str, seed: int, fps: float, solved: IKResult) -> None:
         root_pos=solved.root_pos, root_quat_xyzw=solved.root_quat_xyzw, joint_pos=solved.joint_pos))
 
 
-def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | None:
-    """The clip of ``key`` and its IK solution, or ``None`` if no attempt meets the gates."""
+def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | GateFailure:
+    """The clip of ``key`` and its IK solution, or the failure if no attempt meets the gates (returned rather than
+    raised, so that a parallel build keeps the other clips)."""
     try:
         clip, _, _, solved = _generate(*key, GeneratorConfig())
-    except GateFailure:
-        return None
+    except GateFailure as failure:
+        return failure
     return clip, solved
 
 
@@ -219,11 +220,11 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
             if (clip := _load_cached(*key, fps)) is not None:
                 clips[key] = clip
     missing = [key for key in keys if key not in clips]
-    failed = []
+    failed: list[GateFailure] = []
 
-    def keep(key: tuple[str, int], result: tuple[MotionClip, IKResult] | None) -> None:
-        if result is None:
-            failed.append(key)
+    def keep(key: tuple[str, int], result: tuple[MotionClip, IKResult] | GateFailure) -> None:
+        if isinstance(result, GateFailure):
+            failed.append(result)
             return
         clips[key] = result[0]
         if cache:  # as each arrives, so that an interrupted build keeps what it made
@@ -240,6 +241,5 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
         for key in missing:
             keep(key, _generate_default(key))
     if failed and not skip_failures:
-        family, seed = failed[0]
-        _generate(family, seed, GeneratorConfig())  # raises the GateFailure with every attempt's violations
+        raise failed[0]
     return [clips[key] for key in keys if key in clips]

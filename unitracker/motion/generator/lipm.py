@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["GRAVITY", "com_for_zmp", "stiffness", "zmp"]
+__all__ = ["GRAVITY", "com_for_zmp", "second_difference", "stiffness", "zmp"]
 
 GRAVITY = 9.81
 """Gravitational acceleration [m/s²]."""
 
 
-def _second_difference(x: np.ndarray, fps: float) -> np.ndarray:
+def second_difference(x: np.ndarray, fps: float) -> np.ndarray:
     """Central second differences along axis 0 [units/s²], copied to the two end frames."""
     acc = np.empty_like(x)
     acc[1:-1] = (x[2:] - 2.0 * x[1:-1] + x[:-2]) * fps**2
@@ -33,7 +33,7 @@ def _second_difference(x: np.ndarray, fps: float) -> np.ndarray:
 def stiffness(com_z: np.ndarray, fps: float, *, ground_z: float = 0.0) -> np.ndarray:
     """``w = (g + c̈_z) / (c_z − p_z)`` [1/s²] of a CoM height profile [m], shape [T] (0 where ``g + c̈_z <= 0``:
     no vertical force, the CoM is ballistic)."""
-    support = GRAVITY + _second_difference(np.asarray(com_z, dtype=np.float64), fps)
+    support = GRAVITY + second_difference(np.asarray(com_z, dtype=np.float64), fps)
     return np.maximum(support, 0.0) / np.maximum(np.asarray(com_z) - ground_z, 1e-3)
 
 
@@ -71,7 +71,7 @@ def zmp(com: np.ndarray, fps: float, *, ground_z: float = 0.0, min_support: floa
     Frames whose vertical support ``g + c̈_z`` [m/s²] is at most ``min_support`` have no ZMP (NaN).
     """
     com = np.asarray(com, dtype=np.float64)
-    acc = _second_difference(com, fps)
+    acc = second_difference(com, fps)
     support = GRAVITY + acc[:, 2]
     out = com[:, :2] - ((com[:, 2] - ground_z) / np.where(support > min_support, support, np.nan))[:, None] * acc[:, :2]
     return out
