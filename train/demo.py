@@ -95,12 +95,10 @@ def main(args: Args) -> None:
         from unitracker.eval.offscreen import prefer_egl
 
         prefer_egl()
-    from unitracker.env import TrackingEnv, teacher_env_config
-    from unitracker.env.config import trained_env_config
     from unitracker.eval.metrics import summarize
     from unitracker.eval.policies import policy_from_checkpoint
     from unitracker.eval.report import group_table, summary_line, write_report
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_env, reference_replay_policy, sweep
     from unitracker.eval.figures import save_pose_strip
     from unitracker.export.rollout import EnvRecorder, PoseRecorder
     from unitracker.export.viewer import viewer_bones
@@ -119,9 +117,7 @@ def main(args: Args) -> None:
 
     library = MotionLibrary.from_clips(clips, device=args.device)
     env_count = min(args.env_count, len(clips))
-    config = evaluation_config(trained_env_config(teacher_env_config(env_count), checkpoint), env_count,
-                               max_frames=int(library.clip_frame_count.numpy().max()))
-    env = TrackingEnv(config, library, device=args.device)
+    env = evaluation_env(library, env_count, device=args.device, checkpoint=checkpoint)
     clip_indices = list(range(len(clips)))
     robots = min(args.usd_robots, env_count)
     recorder = EnvRecorder(args.out_dir / "rollout.usdc", robots, list(library.clip_names)) if robots else None
@@ -139,7 +135,7 @@ def main(args: Args) -> None:
         path, frames = recorder.close()
         print(f"wrote {path} ({frames} frames of {robots} robots and their reference ghosts)")
     strip = save_pose_strip(args.out_dir / "strip.png", poses.body_pos_w, poses.ref_body_pos_w,
-                            viewer_bones(env.sim.model), fps=1.0 / config.reference.step_dt,
+                            viewer_bones(env.sim.model), fps=1.0 / env.config.reference.step_dt,
                             title=f"{checkpoint.name} on {clips[0].name} in Newton")
     print(f"wrote {strip}")
     for path in write_report(args.out_dir / "newton", tracked, families,

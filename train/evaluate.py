@@ -80,11 +80,9 @@ def empty_split_message(dataset, split) -> str:
 
 
 def main(args: Args) -> None:
-    from unitracker.env import TrackingEnv, teacher_env_config
-    from unitracker.env.config import trained_env_config
     from unitracker.eval.policies import policy_from_checkpoint
     from unitracker.eval.report import group_table, summary_line, write_report
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_env, reference_replay_policy, sweep
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
@@ -113,12 +111,9 @@ def main(args: Args) -> None:
         raise checks.UsageError(empty_split_message(dataset, Split(args.split)))
     library = MotionLibrary.from_clips(clips, device=device)
     env_count = min(args.env_count, len(clips))
-    max_frames = int(library.clip_frame_count.numpy().max())
-    base = teacher_env_config(env_count)
-    if not args.replay and args.checkpoint is not None:
-        base = trained_env_config(base, args.checkpoint)  # its windows (an ablation's), gains and action scale
-    config = evaluation_config(base, env_count, max_frames=max_frames, noise_level=args.noise_level)
-    env = TrackingEnv(config, library, device=device)
+    # A checkpoint's windows (an ablation's), gains and action scale.
+    env = evaluation_env(library, env_count, device=device, checkpoint=None if args.replay else args.checkpoint,
+                         noise_level=args.noise_level)
     if args.replay:
         policy, name = reference_replay_policy(env), "PD replay"
     else:

@@ -50,10 +50,8 @@ def main(args: Args) -> None:
     checks.require_non_negative(seed_count=args.seed_count)
     checks.require_file("checkpoint", args.checkpoint)
     checks.require_writable_file("out", args.out)
-    from unitracker.env import TrackingEnv, teacher_env_config
-    from unitracker.env.config import trained_env_config
     from unitracker.eval.policies import policy_from_checkpoint
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_env, reference_replay_policy, sweep
     from unitracker.export.rollout import EnvRecorder
     from unitracker.motion.dataset import DatasetConfig, default_dataset
     from unitracker.motion.library import MotionLibrary
@@ -66,12 +64,8 @@ def main(args: Args) -> None:
     except KeyError as e:
         raise SystemExit(f"unknown clips {e.args[0]}; see python train/dataset.py list") from None
     library = MotionLibrary.from_clips(clips, device=args.device)
-    max_frames = int(library.clip_frame_count.numpy().max())
-    base = teacher_env_config(len(clips), gain_scale=args.gain_scale)
-    if args.checkpoint is not None:
-        base = trained_env_config(base, args.checkpoint)
-    config = evaluation_config(base, len(clips), max_frames=max_frames)
-    env = TrackingEnv(config, library, device=args.device)
+    env = evaluation_env(library, len(clips), device=args.device, checkpoint=args.checkpoint,
+                         gain_scale=args.gain_scale)
     policy = reference_replay_policy(env) if args.checkpoint is None else policy_from_checkpoint(args.checkpoint, env)
     recorder = EnvRecorder(args.out, len(clips), list(library.clip_names))
     metrics = sweep(env, list(range(len(clips))), policy, on_step=recorder, progress="export-usd")

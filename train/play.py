@@ -69,10 +69,8 @@ def make_viewer(kind: str, out: Path):
 
 def main(args: Args, *, viewer=None) -> dict:
     """Play the clips; ``viewer`` (a Newton viewer) overrides ``--viewer``. Returns the last line's record."""
-    from unitracker.env import TrackingEnv, teacher_env_config
-    from unitracker.env.config import trained_env_config
     from unitracker.eval.policies import policy_from_checkpoint
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_env, reference_replay_policy, sweep
     from unitracker.export.rollout import EnvRecorder
     from unitracker.export.viewer import ViewerClosed, ViewerHook, display_available
     from unitracker.motion.dataset import DatasetConfig, default_dataset
@@ -91,18 +89,15 @@ def main(args: Args, *, viewer=None) -> dict:
     except KeyError as e:
         raise SystemExit(f"unknown clips {e.args[0]}; see unitracker dataset list") from None
     library = MotionLibrary.from_clips(clips, device=args.device)
-    base = teacher_env_config(len(clips), gain_scale=args.gain_scale)
-    if not args.replay:
-        base = trained_env_config(base, args.checkpoint)
-    config = evaluation_config(base, len(clips), max_frames=int(library.clip_frame_count.numpy().max()))
-    env = TrackingEnv(config, library, device=args.device)
+    env = evaluation_env(library, len(clips), device=args.device, checkpoint=None if args.replay else args.checkpoint,
+                         gain_scale=args.gain_scale)
     policy = reference_replay_policy(env) if args.replay else policy_from_checkpoint(args.checkpoint, env)
 
     viewer = viewer if viewer is not None else make_viewer(kind, args.out)
     if viewer is None:
-        hook = EnvRecorder(args.out, len(clips), list(library.clip_names), fps=1.0 / config.reference.step_dt)
+        hook = EnvRecorder(args.out, len(clips), list(library.clip_names), fps=1.0 / env.config.reference.step_dt)
     else:
-        hook = ViewerHook(viewer, env, spacing=args.spacing, fps=1.0 / config.reference.step_dt,
+        hook = ViewerHook(viewer, env, spacing=args.spacing, fps=1.0 / env.config.reference.step_dt,
                           realtime=kind == "gl")
     metrics = []
     try:

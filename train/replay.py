@@ -57,9 +57,8 @@ def main(args: Args) -> None:
     checks.require_non_negative(seed_count=args.seed_count, usd_robots=args.usd_robots)
     if args.out is not None:
         checks.require_writable_file("out", args.out)
-    from unitracker.env import TrackingEnv, teacher_env_config
     from unitracker.eval.metrics import summarize
-    from unitracker.eval.sweep import evaluation_config, reference_replay_policy, sweep
+    from unitracker.eval.sweep import evaluation_env, reference_replay_policy, sweep
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
@@ -71,10 +70,7 @@ def main(args: Args) -> None:
           f"{sum(c.duration for c in clips):.0f} s ({time.perf_counter() - start:.1f} s to load)")
     library = MotionLibrary.from_clips(clips, device=args.device)
     env_count = min(args.env_count, len(clips))
-    max_frames = int(library.clip_frame_count.numpy().max())
-    config = evaluation_config(teacher_env_config(env_count, gain_scale=args.gain_scale), env_count,
-                               max_frames=max_frames)
-    env = TrackingEnv(config, library, device=args.device)
+    env = evaluation_env(library, env_count, device=args.device, gain_scale=args.gain_scale)
     print(env.sim.describe())
 
     robots = min(args.usd_robots, env_count)

@@ -18,7 +18,7 @@ from unitracker.env.config import EnvConfig, RandomizationConfig
 from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
 from unitracker.kernels.terminations import DoneReason, failure_name
 
-__all__ = ["evaluation_config", "reference_replay_policy", "sweep"]
+__all__ = ["evaluation_config", "evaluation_env", "reference_replay_policy", "sweep"]
 
 _INVALID = int(DoneReason.NONFINITE_ACTION | DoneReason.NONFINITE | DoneReason.OVERFLOW)
 
@@ -37,6 +37,22 @@ def evaluation_config(base: EnvConfig, env_count: int, *, max_frames: int, noise
         termination=dataclasses.replace(base.termination, early_termination=True, max_episode_steps=max_frames + 1),
         auto_reset=False,
     )
+
+
+def evaluation_env(library, env_count: int, *, device: str, checkpoint=None, gain_scale: float | None = None,
+                   noise_level: int = 0):
+    """A :class:`unitracker.env.TrackingEnv` of ``env_count`` envs that evaluates the clips of ``library``
+    (:func:`evaluation_config`, episodes as long as its longest clip) with the teacher's settings at ``gain_scale``
+    (default: the config's), or those a ``checkpoint`` was trained with (its windows, gains and action scale)."""
+    from unitracker.env import TrackingEnv, teacher_env_config
+    from unitracker.env.config import trained_env_config
+
+    base = teacher_env_config(env_count) if gain_scale is None else teacher_env_config(env_count, gain_scale=gain_scale)
+    if checkpoint is not None:
+        base = trained_env_config(base, checkpoint)
+    config = evaluation_config(base, env_count, max_frames=int(library.clip_frame_count.numpy().max()),
+                               noise_level=noise_level)
+    return TrackingEnv(config, library, device=device)
 
 
 def reference_replay_policy(env) -> Policy:
