@@ -14,6 +14,7 @@ procedural only and the table's notes say why. ``list`` ends with one JSON line:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +60,8 @@ class GaitArgs:
     """Where ``gaits.csv`` and a PNG per family go."""
     workers: int = 1
     """Processes generating the clips that are not cached yet."""
+    debug: bool = False
+    """Show the traceback of an error instead of its one-line message."""
 
 
 @dataclass(frozen=True)
@@ -91,13 +94,13 @@ def summary(dataset) -> dict:
         row["clips"] += 1
         row["seconds"] += entry.duration
         travel = float(np.linalg.norm(clip.root_pos_w[-1, :2] - clip.root_pos_w[0, :2]))
-        group = evaluation_group(entry.family)
-        if group == EvaluationGroup.LOCOMOTION and travel >= 1.0 or group == EvaluationGroup.REAL and travel >= 1.0:
+        if evaluation_group(entry.family) in (EvaluationGroup.LOCOMOTION, EvaluationGroup.REAL) and travel >= 1.0:
             locomotion += entry.duration
+    seconds = sum(row["seconds"] for row in families.values())
     for row in families.values():
         row["seconds"] = round(row["seconds"], 1)
-    return {"clips": len(dataset.clips), "seconds": round(sum(r["seconds"] for r in families.values()), 1),
-            "locomotion_seconds": round(locomotion, 1), "families": families}
+    return {"clips": len(dataset.clips), "seconds": round(seconds, 1), "locomotion_seconds": round(locomotion, 1),
+            "families": families}
 
 
 def gaits(args: GaitArgs) -> None:
@@ -120,11 +123,10 @@ def gaits(args: GaitArgs) -> None:
         family = clip.name.split("/")[1] if clip.name.startswith("proc/") else "real:" + clip.name.split("_loop")[0][4:]
         stats = gait_stats(clip)
         rows.append({"clip": clip.name, "family": family, **{k: round(v, 4) if isinstance(v, float) else v
-                                                             for k, v in stats.__dict__.items()}})
+                                                             for k, v in dataclasses.asdict(stats).items()}})
         if clip.name.endswith("/000") and clip.name.startswith("proc/"):
             save_gait_figure(args.out_dir / f"{family}.png", clip, foot_contacts(clip),
                              title=f"{clip.name}: {stats.speed:.2f} m/s, {stats.cadence:.0f} steps/min")
-    args.out_dir.mkdir(parents=True, exist_ok=True)
     with open(args.out_dir / "gaits.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()

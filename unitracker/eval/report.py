@@ -75,7 +75,7 @@ def write_report(out_dir: Path, metrics: list[ClipMetrics], families: dict[str, 
         "successful": {k: v for k, v in summarize(metrics, successful_only=True).to_dict().items() if k != "clips"},
         "failures": dict(sorted(Counter(m.failure for m in metrics if m.failure).items())),
         "families": {family: summary_line(ms) for family, ms in sorted(by_family.items())},
-        "groups": {group: summary_line(by_group[group]) for group in EvaluationGroup.ALL if by_group[group]},
+        "groups": {group: summary_line(by_group[group]) for group in EvaluationGroup if by_group[group]},
     }
     json_path = out_dir / "summary.json"
     json_path.write_text(json.dumps(summary, indent=1, allow_nan=False))

@@ -10,9 +10,10 @@ machine rebuilds it in about a minute and a half on 16 cores rather than carryin
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 from unitracker.motion.clip import MotionClip
-from unitracker.motion.generator.families import FAMILIES, LOCOMOTION_FAMILIES, WHOLE_BODY_FAMILIES
+from unitracker.motion.generator.families import ALL_FAMILIES, FAMILIES, LOCOMOTION_FAMILIES, WHOLE_BODY_FAMILIES
 
 __all__ = ["REAL_COMPOSITIONS_PER_CLIP", "REAL_WARP_FACTORS", "CorpusConfig", "EvaluationGroup", "corpus_clips",
            "evaluation_group", "evaluation_group_of_clip", "real_derivatives"]
@@ -29,18 +30,17 @@ class CorpusConfig:
     each, with 1 m or more of root travel in all but the turns in place."""
     whole_body_seed_count: int = 60
     """Seeds of each whole-body family (:data:`~unitracker.motion.generator.families.WHOLE_BODY_FAMILIES`: deep
-    squats, reaching to the floor, walks with kicks, dance steps)."""
+    squats, reaching to the floor, walks with kicks, dance steps, small hops)."""
 
 
-class EvaluationGroup:
-    """The groups evaluations report apart."""
+class EvaluationGroup(StrEnum):
+    """The groups evaluations report apart (their values are the names reports print)."""
 
     STATIC = "procedural static"
     LOCOMOTION = "procedural locomotion"
     WHOLE_BODY = "procedural whole-body"
     REAL = "real"
     OTHER = "other"
-    ALL = (STATIC, LOCOMOTION, WHOLE_BODY, REAL, OTHER)
 
 
 _WHOLE_BODY: frozenset[str] = frozenset({"kick", "lunge", "bow", "blend", *WHOLE_BODY_FAMILIES})
@@ -84,10 +84,9 @@ def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, 
 
     parts = ((FAMILIES, config.static_seed_count), (LOCOMOTION_FAMILIES, config.locomotion_seed_count),
              (WHOLE_BODY_FAMILIES, config.whole_body_seed_count))
-    known = FAMILIES + LOCOMOTION_FAMILIES + WHOLE_BODY_FAMILIES
-    unknown = set(families or ()) - set(known)
+    unknown = set(families or ()) - set(ALL_FAMILIES)
     if unknown:
-        raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(known)}")
+        raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(ALL_FAMILIES)}")
     clips: list[MotionClip] = []
     for names, seed_count in parts:
         chosen = tuple(f for f in names if families is None or f in families)

@@ -59,13 +59,6 @@ def foot_contacts(clip: MotionClip) -> np.ndarray:
     return (pos[..., 2] < ground[:, None] + CONTACT_HEIGHT) & (speed < CONTACT_SPEED)
 
 
-def _moving_mean(x: np.ndarray, width: int) -> np.ndarray:
-    width = max(1, min(width, len(x)))
-    kernel = np.ones(width) / width
-    padded = np.pad(x, (width // 2, width - 1 - width // 2), mode="edge")
-    return np.convolve(padded, kernel, mode="valid")
-
-
 def gait_stats(clip: MotionClip) -> GaitStats:
     """The :class:`GaitStats` of ``clip``, measured over the frames between its first and last touchdown."""
     contact = foot_contacts(clip)
@@ -88,8 +81,10 @@ def gait_stats(clip: MotionClip) -> GaitStats:
     speed = float(travel / duration)
     if np.isfinite(cadence) and cadence > 0:
         step_length = speed / (cadence / 60.0)
+    from scipy.ndimage import uniform_filter1d
+
     height = root[window, 2]
-    bob = height - _moving_mean(height, int(round(clip.fps)))
+    bob = height - uniform_filter1d(height, size=max(1, min(int(round(clip.fps)), len(height))), mode="nearest")
     shoulders = robot.index_of(robot.JOINT_NAMES, ("left_shoulder_pitch_joint", "right_shoulder_pitch_joint"))
     pitch = clip.joint_pos[window][:, shoulders]
     swing = np.percentile(pitch, 95, axis=0) - np.percentile(pitch, 5, axis=0)
