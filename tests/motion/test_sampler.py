@@ -147,6 +147,27 @@ def test_failure_mass_is_per_start_frame(library, device):
                                atol=CDF_TOLERANCE)
 
 
+def test_real_clip_weight_scales_prior_and_failure_mass(device):
+    """A real clip (``amp/...``) of weight 3 beside two procedural ones: 3/5 of the uniform draws, and 3 times the
+    failure mass of a procedural bin that fails as often."""
+    clips = [_still_clip("proc/a/001", 151), _still_clip("amp/walk", 151), _still_clip("proc/b/001", 151)]
+    weighted = MotionLibrary.from_clips(clips, device=device)
+    config = SamplerConfig(mode=SamplingMode.UNIFORM, real_clip_weight=3.0, seed=2)
+    sampler = MotionSampler(weighted, ENV_COUNT, config=config)
+    clip_id, _, _ = _draw(sampler, _Envs(device), rounds=8)
+    np.testing.assert_allclose(np.bincount(clip_id, minlength=3) / clip_id.size, [0.2, 0.6, 0.2],
+                               atol=FREQUENCY_TOLERANCE)
+
+    adaptive = MotionSampler(weighted, 4, config=dataclasses.replace(config, mode=SamplingMode.ADAPTIVE,
+                                                                     uniform_ratio=0.0))
+    adaptive.bin_failure_rate.fill_(0.5)
+    adaptive.update()
+    mass = adaptive.bin_frame_span.numpy() * np.where(adaptive.bin_clip.numpy() == 1, 3.0, 1.0)
+    np.testing.assert_allclose(adaptive.bin_probability(), mass / mass.sum(), atol=CDF_TOLERANCE)
+    with pytest.raises(ValueError, match="real_clip_weight"):
+        MotionSampler(weighted, 4, config=SamplerConfig(real_clip_weight=0.0))
+
+
 def test_uniform_mode_keeps_prior_despite_failures(library, device):
     """In uniform mode failures are counted into the rates but the CDF stays the prior."""
     sampler = MotionSampler(library, ENV_COUNT, config=SamplerConfig(mode=SamplingMode.UNIFORM))

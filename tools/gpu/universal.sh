@@ -1,12 +1,14 @@
 # One leg of the universal teacher (stage 1 on the corpus and the real clips). The first leg on a machine rebuilds
-# the corpus in the user cache with 16 processes (timed, into corpus.txt) and scores the starting policy; every leg
-# then continues runs/universal (or starts from the carried pilot teacher, .gpu/teacher_pilot_real.pt, at full
-# penalties), trains for BUDGET seconds, and scores the checkpoint on the test split of the corpus and the real clips,
-# per evaluation group. Back: the shipped policy, the leg's log, the scores (summary JSON and per-clip CSV).
-# LEG: the leg's number (names the files). SPLITS: the splits scored after the leg (default: test).
+# the corpus in the user cache with 16 processes (timed, into corpus.txt). Every leg continues runs/universal, or
+# starts from INIT at full penalties (default: the shipped teacher; SCORE_INIT=1 scores it first), trains for BUDGET
+# seconds with real clips weighing REAL_WEIGHT in the start draws, and scores the checkpoint per evaluation group on
+# SPLITS (default: test; none with SPLITS=" "). Back: the shipped policy, the leg's log, the scores (summary JSON and
+# per-clip CSV). LEG: the leg's number (names the files).
 source tools/gpu/common.sh
 BUDGET=${BUDGET:-420}
 LEG=${LEG:-1}
+INIT=${INIT:-checkpoints/teacher.pt}
+REAL_WEIGHT=${REAL_WEIGHT:-1}
 RUN=runs/universal
 DATA="--corpus --workers 16 --real"
 score() {  # score CHECKPOINT SPLIT TAG
@@ -23,12 +25,12 @@ if [ ! -f /tmp/ucache/.corpus ]; then
 fi
 if [ -f $RUN/checkpoint.pt ]; then FROM="--resume $RUN/checkpoint.pt"
 else
-  FROM="--init .gpu/teacher_pilot_real.pt --curriculum.start 1.0"
-  score .gpu/teacher_pilot_real.pt test leg0_test
+  FROM="--init $INIT --curriculum.start 1.0"
+  if [ -n "$SCORE_INIT" ]; then score $INIT test leg0_test; fi
 fi
 echo "universal leg $LEG: $FROM, budget $BUDGET s"
 python train/teacher.py --device cuda --env-count 4096 $DATA --run-dir $RUN --time-budget-s $BUDGET \
-  --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 $FROM 2>&1 | quiet | tail -60 > $OUT/leg$LEG.log
+  --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 --real-clip-weight $REAL_WEIGHT $FROM 2>&1 | quiet | tail -60 > $OUT/leg$LEG.log
 tail -3 $OUT/leg$LEG.log
 python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
-for split in ${SPLITS:-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
+for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done

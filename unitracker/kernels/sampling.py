@@ -180,7 +180,7 @@ def _update_failure_rate(
 def _scan_chunks(
     # In:
     bin_failure_rate_in: wp.array[float],
-    bin_frame_span_in: wp.array[wp.int32],
+    bin_mass_in: wp.array[float],
     # Out:
     bin_partial_cdf_out: wp.array[float],
     chunk_total_out: wp.array[float],
@@ -191,7 +191,7 @@ def _scan_chunks(
     running = float(0.0)
     for b in range(first, stop):
         # Failure mass per start frame: a clip's short last bin weighs by its frames, not as a whole bin.
-        running += bin_failure_rate_in[b] * float(bin_frame_span_in[b])
+        running += bin_failure_rate_in[b] * bin_mass_in[b]
         bin_partial_cdf_out[b] = running
     chunk_total_out[chunk] = running
 
@@ -240,7 +240,7 @@ def update_bin_cdf(
     bin_episode_count: wp.array,
     bin_failure_count: wp.array,
     bin_failure_rate: wp.array,
-    bin_frame_span: wp.array,
+    bin_mass: wp.array,
     bin_partial_cdf: wp.array,
     chunk_total: wp.array,
     bin_cdf: wp.array,
@@ -249,7 +249,7 @@ def update_bin_cdf(
 
     For a bin with ``n > 0`` episodes, ``f`` of them failed: ``rate ← (1 - w)^n · rate + (1 - (1 - w)^n) · f / n``
     (``n`` single-episode EMA steps of weight ``w``, applied to their mean). Then
-    ``p_b = u · prior_b + (1 - u) · rate_b · span_b / Σ rate · span`` (``p_b = prior_b`` while no bin has failed),
+    ``p_b = u · prior_b + (1 - u) · rate_b · m_b / Σ rate · m`` (``p_b = prior_b`` while no bin has failed),
     written as the
     inclusive CDF ``bin_cdf``. The sum runs in a fixed order (chunks of :data:`SCAN_CHUNK` bins, then the chunk
     totals), so the CDF is bitwise the same on every device and run; device work only, no host sync and no
@@ -262,8 +262,8 @@ def update_bin_cdf(
         bin_episode_count: Episodes ended per bin since the last update, shape [bin_count], int32; zeroed.
         bin_failure_count: Failed episodes per bin since the last update, shape [bin_count], int32; zeroed.
         bin_failure_rate: EMA failure rate per bin in [0, 1], shape [bin_count], float32; updated in place.
-        bin_frame_span: Start frames in each bin, shape [bin_count], int32.
-        bin_partial_cdf: Scratch, shape [bin_count], float32: ``rate · span`` sums within each chunk.
+        bin_mass: ``m_b``, start frames in each bin times its clip's weight, shape [bin_count], float32.
+        bin_partial_cdf: Scratch, shape [bin_count], float32: ``rate · m`` sums within each chunk.
         chunk_total: Scratch, shape [ceil(bin_count / SCAN_CHUNK) + 1], float32: chunk offsets and the total.
         bin_cdf: Out: inclusive CDF of ``p``, shape [bin_count], float32.
     """
@@ -276,7 +276,7 @@ def update_bin_cdf(
     wp.launch(_update_failure_rate, dim=bin_count,
               inputs=[failure_ema_weight, bin_episode_count, bin_failure_count, bin_failure_rate],
               outputs=[bin_failure_rate, bin_episode_count, bin_failure_count], device=device)
-    wp.launch(_scan_chunks, dim=chunk_count, inputs=[bin_failure_rate, bin_frame_span],
+    wp.launch(_scan_chunks, dim=chunk_count, inputs=[bin_failure_rate, bin_mass],
               outputs=[bin_partial_cdf, chunk_total], device=device)
     wp.launch(_chunk_offsets, dim=1, inputs=[chunk_count], outputs=[chunk_total], device=device)
     wp.launch(_mix_cdf, dim=bin_count, inputs=[uniform_ratio, bin_prior_cdf, bin_partial_cdf, chunk_total],
