@@ -30,7 +30,7 @@ else
 fi
 echo "universal leg $LEG: $FROM, budget $BUDGET s"
 python train/teacher.py --device cuda --env-count 4096 $DATA --run-dir $RUN --time-budget-s $BUDGET \
-  --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 --real-clip-weight $REAL_WEIGHT $FROM 2>&1 | quiet | tail -60 > $OUT/leg$LEG.log
+  --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 --real-clip-weight $REAL_WEIGHT $FROM 2>&1 | quiet > $OUT/leg$LEG.log
 tail -3 $OUT/leg$LEG.log
 python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
 for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
