@@ -132,7 +132,7 @@ def test_resets_leave_every_window_and_robot_state_current(env_clips, device):
     time[5] = 1e3  # ... and a time-out in env 5: both auto-reset in the next step
     env.reference.ref_time.assign(time)
     run(env, 10, start=10)
-    assert env.sampler.bin_episode_count.numpy().sum() > 0, "no auto reset happened: the test tests nothing"
+    assert env.sampler.arrays.bin_episode_count.numpy().sum() > 0, "no auto reset happened: the test tests nothing"
     before = _derived_arrays(env)
     update_reference(env.library, env.reference)
     update_robot_state(env.sim.model, env.sim.state, env.env_count, env.body_count, env.robot)

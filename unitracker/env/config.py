@@ -11,9 +11,9 @@ import os
 from dataclasses import dataclass
 
 from unitracker import robot
+from unitracker.env.sampler import SamplerConfig
 from unitracker.kernels.observations import ObsLayout
 from unitracker.kernels.reference import ReferenceConfig
-from unitracker.motion.sampler import SamplerConfig
 from unitracker.sim.builder import SimConfig
 
 __all__ = [

@@ -23,6 +23,7 @@ import warp as wp
 
 from unitracker import robot
 from unitracker.env.config import EnvConfig
+from unitracker.env.sampler import MotionSampler
 from unitracker.kernels import actions as actions_k
 from unitracker.kernels import observations as obs_k
 from unitracker.kernels import randomization as dr_k
@@ -32,7 +33,6 @@ from unitracker.kernels.rewards import REWARD_TERM_NAMES, reward_sigmas, reward_
 from unitracker.kernels.state import RobotState, update_robot_state
 from unitracker.kernels.terminations import INVALID_BITS, DoneReason, update_terminations
 from unitracker.motion.library import MotionLibrary
-from unitracker.motion.sampler import MotionSampler
 from unitracker.sim import Simulator
 
 __all__ = ["TrackingEnv"]

@@ -5,7 +5,7 @@
 * :mod:`unitracker.kernels.reference`: the reference window (interpolated motion at ``t, t + dt, ..., t + k·dt``)
   and the per-step motion-time advance.
 * :mod:`unitracker.kernels.sampling`: reference state initialisation draws and the failure statistics of the
-  adaptive start sampler (driven by :class:`unitracker.motion.sampler.MotionSampler`).
+  adaptive start sampler (driven by :class:`unitracker.env.sampler.MotionSampler`).
 
 Each module keeps its kernels next to the Python functions that launch them; the launchers carry the docstrings
 (shapes, units, frames, quaternion order). Quaternions are (x, y, z, w) throughout, as Warp stores them.

@@ -1,25 +1,98 @@
 """Kernels of the start sampler: reference state initialisation draws and per-bin failure statistics.
 
-Start times are grouped into *bins*: bin ``b`` belongs to clip ``bin_clip[b]`` and holds the start frames
-``bin_frame_first[b] .. bin_frame_first[b] + bin_frame_span[b] - 1`` of that clip (clip-local, each span >= 1).
-A draw picks a bin by inverse CDF (binary search in ``bin_cdf``), then a frame uniformly inside it, so every start
-lies on a frame of its own clip. :class:`unitracker.motion.sampler.MotionSampler` builds the bins, owns the arrays
-and documents the weights; the functions here only launch.
+Start times are grouped into *bins*. Bin ``b`` belongs to clip ``bin_clip[b]`` and holds the clip-local start frames
+``bin_frame_first[b] .. bin_frame_first[b] + bin_frame_span[b] - 1`` (each span >= 1). A draw picks a bin by inverse
+CDF (binary search in ``bin_cdf``), then a frame uniformly inside it, so every start lies on a frame of its own clip.
+:class:`unitracker.env.sampler.MotionSampler` builds the bins and documents the weights; the functions here launch
+on its :class:`SamplerArrays`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
 import warp as wp
 
 from unitracker.kernels.math import rng_state
 
-__all__ = ["SCAN_CHUNK", "START_PURPOSE", "cdf_search", "record_episodes", "sample_starts", "update_bin_cdf"]
+__all__ = [
+    "SCAN_CHUNK",
+    "START_PURPOSE",
+    "SamplerArrays",
+    "cdf_search",
+    "record_episodes",
+    "sample_starts",
+    "update_bin_cdf",
+]
 
 START_PURPOSE = 0x5354
 """Purpose key of start draws in :func:`unitracker.kernels.math.rng_state`."""
 
 SCAN_CHUNK = 256
 """Bins summed serially by one thread of the CDF scan; scratch for ``n`` bins is ``ceil(n / SCAN_CHUNK) + 1``."""
+
+
+@dataclass(frozen=True)
+class SamplerArrays:
+    """The start sampler's device arrays: bin layout, failure statistics, CDF, per-env state and scratch."""
+
+    # Bin layout:
+    bin_clip: wp.array[wp.int32]
+    """Clip of each bin, shape [bin_count]."""
+    bin_frame_first: wp.array[wp.int32]
+    """First clip-local start frame of each bin, shape [bin_count]."""
+    bin_frame_span: wp.array[wp.int32]
+    """Start frames in each bin (>= 1), shape [bin_count]."""
+    bin_mass: wp.array[float]
+    """``m_b``: start frames in each bin times its clip's weight, shape [bin_count]."""
+    bin_prior_cdf: wp.array[float]
+    """Inclusive CDF of the prior, shape [bin_count], last entry 1."""
+    # Statistics:
+    bin_failure_rate: wp.array[float]
+    """EMA failure rate per bin in [0, 1], shape [bin_count]."""
+    bin_episode_count: wp.array[wp.int32]
+    """Episodes ended per bin since the last update, shape [bin_count]."""
+    bin_failure_count: wp.array[wp.int32]
+    """Failed episodes per bin since the last update, shape [bin_count]."""
+    bin_cdf: wp.array[float]
+    """Inclusive CDF the draws use (non-decreasing, last entry the total), shape [bin_count]."""
+    # Per env:
+    env_start_bin: wp.array[wp.int32]
+    """Bin each env's episode started in (``-1``: none, or already counted), shape [env_count]."""
+    env_draw_count: wp.array[wp.int32]
+    """Start draws so far per env (its RNG counter), shape [env_count]."""
+    # Scratch of the CDF scan:
+    bin_partial_cdf: wp.array[float]
+    """``rate · m`` sums within each chunk, shape [bin_count]."""
+    chunk_total: wp.array[float]
+    """Chunk offsets and the total, shape [ceil(bin_count / SCAN_CHUNK) + 1]."""
+
+    @classmethod
+    def allocate(cls, layout: dict[str, np.ndarray], env_count: int, device) -> SamplerArrays:
+        """Arrays for the bins of ``layout`` (``bin_clip``, ``bin_frame_first``, ``bin_frame_span``, ``bin_mass``,
+        ``bin_prior_cdf``): zero statistics, the prior as the CDF, no start bin, no draws."""
+        bin_count = int(layout["bin_clip"].shape[0])
+        prior_cdf = wp.array(layout["bin_prior_cdf"], dtype=wp.float32, device=device)
+        return cls(
+            bin_clip=wp.array(layout["bin_clip"], dtype=wp.int32, device=device),
+            bin_frame_first=wp.array(layout["bin_frame_first"], dtype=wp.int32, device=device),
+            bin_frame_span=wp.array(layout["bin_frame_span"], dtype=wp.int32, device=device),
+            bin_mass=wp.array(layout["bin_mass"], dtype=wp.float32, device=device),
+            bin_prior_cdf=prior_cdf,
+            bin_failure_rate=wp.zeros(bin_count, dtype=wp.float32, device=device),
+            bin_episode_count=wp.zeros(bin_count, dtype=wp.int32, device=device),
+            bin_failure_count=wp.zeros(bin_count, dtype=wp.int32, device=device),
+            bin_cdf=wp.clone(prior_cdf),
+            env_start_bin=wp.full(env_count, -1, dtype=wp.int32, device=device),
+            env_draw_count=wp.zeros(env_count, dtype=wp.int32, device=device),
+            bin_partial_cdf=wp.zeros(bin_count, dtype=wp.float32, device=device),
+            chunk_total=wp.zeros((bin_count + SCAN_CHUNK - 1) // SCAN_CHUNK + 1, dtype=wp.float32, device=device),
+        )
+
+    @property
+    def bin_count(self) -> int:
+        return self.bin_clip.shape[0]
 
 
 @wp.func
@@ -72,41 +145,26 @@ def _sample_starts(
     env_draw_count_out[env] = counter + 1
 
 
-def sample_starts(
-    seed: int,
-    clip_fps: wp.array,
-    bin_clip: wp.array,
-    bin_frame_first: wp.array,
-    bin_frame_span: wp.array,
-    bin_cdf: wp.array,
-    env_mask: wp.array,
-    env_draw_count: wp.array,
-    ref_clip_id: wp.array,
-    ref_time: wp.array,
-    env_start_bin: wp.array,
-) -> None:
-    """Draw a (clip, start time) for every selected env; unselected envs are left untouched.
+def sample_starts(s: SamplerArrays, seed: int, clip_fps: wp.array, env_mask: wp.array, ref_clip_id: wp.array,
+                  ref_time: wp.array) -> None:
+    """Draw a (clip, start time) for every env of ``env_mask``; other envs are left untouched.
 
-    Env ``e`` draws from the random state keyed by ``(seed, e, env_draw_count[e], START_PURPOSE)`` and then
+    Env ``e`` draws from the random state keyed by ``(seed, e, s.env_draw_count[e], START_PURPOSE)`` and then
     increments its counter, so replays of a captured graph draw afresh and no env's draws depend on another's.
 
     Args:
+        s: The sampler's arrays; ``s.env_start_bin`` gets the bin each env started in.
         seed: The sampler's seed.
         clip_fps: Frame rate of each clip [Hz], shape [clip_count], float32.
-        bin_clip: Clip of each bin, shape [bin_count], int32.
-        bin_frame_first: First clip-local start frame of each bin, shape [bin_count], int32.
-        bin_frame_span: Start frames in each bin (>= 1), shape [bin_count], int32.
-        bin_cdf: Inclusive cumulative bin weights (non-decreasing, last entry the total), shape [bin_count], float32.
         env_mask: Envs to draw for, shape [env_count], bool.
-        env_draw_count: Draws so far per env (the RNG counter), shape [env_count], int32; advanced in place.
         ref_clip_id: Out: clip index per env, shape [env_count], int32.
         ref_time: Out: start time [s] (on a frame of the clip), shape [env_count], float64.
-        env_start_bin: Out: bin each env started in, shape [env_count], int32.
     """
     wp.launch(
         _sample_starts, dim=env_mask.shape[0],
-        inputs=[seed, clip_fps, bin_clip, bin_frame_first, bin_frame_span, bin_cdf, env_mask, env_draw_count],
-        outputs=[ref_clip_id, ref_time, env_start_bin, env_draw_count],
+        inputs=[seed, clip_fps, s.bin_clip, s.bin_frame_first, s.bin_frame_span, s.bin_cdf, env_mask,
+                s.env_draw_count],
+        outputs=[ref_clip_id, ref_time, s.env_start_bin, s.env_draw_count],
         device=env_mask.device,
     )
 
@@ -132,25 +190,19 @@ def _record_episodes(
     env_start_bin_out[env] = -1  # counted once: a second call before the next draw adds nothing
 
 
-def record_episodes(
-    env_done: wp.array,
-    env_failed: wp.array,
-    env_start_bin: wp.array,
-    bin_episode_count: wp.array,
-    bin_failure_count: wp.array,
-) -> None:
+def record_episodes(s: SamplerArrays, env_done: wp.array, env_failed: wp.array) -> None:
     """Count the episodes that ended this step into the bins they started in (atomic adds).
 
+    Adds to ``s.bin_episode_count`` and ``s.bin_failure_count``, and sets ``s.env_start_bin`` to ``-1`` for the envs
+    counted, so a second call before the next draw adds nothing.
+
     Args:
+        s: The sampler's arrays.
         env_done: Episode ended (failure or time-out), shape [env_count], bool.
         env_failed: Episode ended by a failure (early termination, not a time-out), shape [env_count], bool.
-        env_start_bin: Bin each env's episode started in, ``-1`` when not counting, shape [env_count], int32;
-            set to ``-1`` for the envs counted.
-        bin_episode_count: Episodes ended per bin since the last update, shape [bin_count], int32; added to.
-        bin_failure_count: Failed episodes per bin since the last update, shape [bin_count], int32; added to.
     """
-    wp.launch(_record_episodes, dim=env_done.shape[0], inputs=[env_done, env_failed, env_start_bin],
-              outputs=[bin_episode_count, bin_failure_count, env_start_bin], device=env_done.device)
+    wp.launch(_record_episodes, dim=env_done.shape[0], inputs=[env_done, env_failed, s.env_start_bin],
+              outputs=[s.bin_episode_count, s.bin_failure_count, s.env_start_bin], device=env_done.device)
 
 
 @wp.kernel
@@ -233,51 +285,32 @@ def _mix_cdf(
         bin_cdf_out[b] = prior
 
 
-def update_bin_cdf(
-    failure_ema_weight: float,
-    uniform_ratio: float,
-    bin_prior_cdf: wp.array,
-    bin_episode_count: wp.array,
-    bin_failure_count: wp.array,
-    bin_failure_rate: wp.array,
-    bin_mass: wp.array,
-    bin_partial_cdf: wp.array,
-    chunk_total: wp.array,
-    bin_cdf: wp.array,
-) -> None:
-    """Fold the counted episodes into the per-bin failure rates, clear the counts, and rebuild the CDF.
+def update_bin_cdf(s: SamplerArrays, failure_ema_weight: float, uniform_ratio: float) -> None:
+    """Fold the counted episodes into the per-bin failure rates, clear the counts, and rebuild ``s.bin_cdf``.
 
     For a bin with ``n > 0`` episodes, ``f`` of them failed: ``rate ← (1 - w)^n · rate + (1 - (1 - w)^n) · f / n``
     (``n`` single-episode EMA steps of weight ``w``, applied to their mean). Then
-    ``p_b = u · prior_b + (1 - u) · rate_b · m_b / Σ rate · m`` (``p_b = prior_b`` while no bin has failed),
-    written as the
-    inclusive CDF ``bin_cdf``. The sum runs in a fixed order (chunks of :data:`SCAN_CHUNK` bins, then the chunk
-    totals), so the CDF is bitwise the same on every device and run; device work only, no host sync and no
-    allocation (``wp.utils.array_scan`` would allocate CUB scratch on CUDA each call).
+    ``p_b = u · prior_b + (1 - u) · rate_b · m_b / Σ rate · m``, or ``p_b = prior_b`` while no bin has failed, is
+    written as the inclusive CDF. The sum runs in a fixed order (chunks of :data:`SCAN_CHUNK` bins, then the chunk
+    totals), so the CDF is bitwise the same on every device and run. Device work only: no host sync and no allocation
+    (``wp.utils.array_scan`` would allocate CUB scratch on CUDA each call).
 
     Args:
+        s: The sampler's arrays.
         failure_ema_weight: ``w``, the weight of one episode's outcome, in (0, 1].
         uniform_ratio: ``u``, the probability mass kept on the prior, in [0, 1] (1 gives the prior alone).
-        bin_prior_cdf: Inclusive CDF of the prior, shape [bin_count], float32, last entry 1.
-        bin_episode_count: Episodes ended per bin since the last update, shape [bin_count], int32; zeroed.
-        bin_failure_count: Failed episodes per bin since the last update, shape [bin_count], int32; zeroed.
-        bin_failure_rate: EMA failure rate per bin in [0, 1], shape [bin_count], float32; updated in place.
-        bin_mass: ``m_b``, start frames in each bin times its clip's weight, shape [bin_count], float32.
-        bin_partial_cdf: Scratch, shape [bin_count], float32: ``rate · m`` sums within each chunk.
-        chunk_total: Scratch, shape [ceil(bin_count / SCAN_CHUNK) + 1], float32: chunk offsets and the total.
-        bin_cdf: Out: inclusive CDF of ``p``, shape [bin_count], float32.
     """
-    device = bin_cdf.device
-    bin_count = bin_cdf.shape[0]
-    chunk_count = chunk_total.shape[0] - 1
+    device = s.bin_cdf.device
+    bin_count = s.bin_count
+    chunk_count = s.chunk_total.shape[0] - 1
     if chunk_count != (bin_count + SCAN_CHUNK - 1) // SCAN_CHUNK:
         raise ValueError(f"chunk_total needs {(bin_count + SCAN_CHUNK - 1) // SCAN_CHUNK + 1} entries for "
-                         f"{bin_count} bins, got {chunk_total.shape[0]}")
+                         f"{bin_count} bins, got {s.chunk_total.shape[0]}")
     wp.launch(_update_failure_rate, dim=bin_count,
-              inputs=[failure_ema_weight, bin_episode_count, bin_failure_count, bin_failure_rate],
-              outputs=[bin_failure_rate, bin_episode_count, bin_failure_count], device=device)
-    wp.launch(_scan_chunks, dim=chunk_count, inputs=[bin_failure_rate, bin_mass],
-              outputs=[bin_partial_cdf, chunk_total], device=device)
-    wp.launch(_chunk_offsets, dim=1, inputs=[chunk_count], outputs=[chunk_total], device=device)
-    wp.launch(_mix_cdf, dim=bin_count, inputs=[uniform_ratio, bin_prior_cdf, bin_partial_cdf, chunk_total],
-              outputs=[bin_cdf], device=device)
+              inputs=[failure_ema_weight, s.bin_episode_count, s.bin_failure_count, s.bin_failure_rate],
+              outputs=[s.bin_failure_rate, s.bin_episode_count, s.bin_failure_count], device=device)
+    wp.launch(_scan_chunks, dim=chunk_count, inputs=[s.bin_failure_rate, s.bin_mass],
+              outputs=[s.bin_partial_cdf, s.chunk_total], device=device)
+    wp.launch(_chunk_offsets, dim=1, inputs=[chunk_count], outputs=[s.chunk_total], device=device)
+    wp.launch(_mix_cdf, dim=bin_count, inputs=[uniform_ratio, s.bin_prior_cdf, s.bin_partial_cdf, s.chunk_total],
+              outputs=[s.bin_cdf], device=device)

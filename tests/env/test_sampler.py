@@ -10,7 +10,7 @@ import warp as wp
 
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.library import MotionLibrary
-from unitracker.motion.sampler import MotionSampler, SamplerConfig, SamplingMode
+from unitracker.env.sampler import MotionSampler, SamplerConfig, SamplingMode
 
 ENV_COUNT = 256
 FPS = 50.0
@@ -54,7 +54,7 @@ def _draw(sampler: MotionSampler, envs: _Envs, rounds: int) -> tuple[np.ndarray,
         sampler.sample(everyone, envs.clip_id, envs.time)
         clip_ids.append(envs.clip_id.numpy().copy())  # on CPU, numpy() is a view of the device memory
         times.append(envs.time.numpy().copy())
-        bins.append(sampler.env_start_bin.numpy().copy())
+        bins.append(sampler.arrays.env_start_bin.numpy().copy())
     return np.concatenate(clip_ids), np.concatenate(times), np.concatenate(bins)
 
 
@@ -71,8 +71,8 @@ def test_starts_lie_on_frames_of_their_clip(library, device):
     assert np.all(frame >= 0) and np.all(frame <= last_start)
     assert np.all(frame[clip_id == 1] == 0)  # 5 frames: too short for 1 s, starts at its first frame
     assert frame[clip_id == 3].max() == pytest.approx(200, abs=10)  # the allowed range is reached
-    np.testing.assert_array_equal(sampler.bin_clip.numpy()[start_bin], clip_id)
-    first, span = sampler.bin_frame_first.numpy()[start_bin], sampler.bin_frame_span.numpy()[start_bin]
+    np.testing.assert_array_equal(sampler.arrays.bin_clip.numpy()[start_bin], clip_id)
+    first, span = sampler.arrays.bin_frame_first.numpy()[start_bin], sampler.arrays.bin_frame_span.numpy()[start_bin]
     assert np.all(frame >= first) and np.all(frame < first + span)
 
 
@@ -89,7 +89,7 @@ def _fail_bin(sampler: MotionSampler, envs: _Envs, failing_bin: int, iterations:
     everyone = envs.mask(np.ones(sampler.env_count))
     for _ in range(iterations):
         sampler.sample(everyone, envs.clip_id, envs.time)
-        failed = envs.mask(sampler.env_start_bin.numpy() == failing_bin)
+        failed = envs.mask(sampler.arrays.env_start_bin.numpy() == failing_bin)
         sampler.record_episodes(everyone, failed)
         sampler.update()
 
@@ -97,15 +97,15 @@ def _fail_bin(sampler: MotionSampler, envs: _Envs, failing_bin: int, iterations:
 def test_adaptive_sampling_concentrates_on_failing_bin(library, device):
     """Failures fed on one bin of the 5 s clip: its draw frequency rises from its prior to over 60 %."""
     sampler = MotionSampler(library, ENV_COUNT, config=SamplerConfig(seed=1))
-    failing_bin = int(np.flatnonzero(sampler.bin_clip.numpy() == 3)[2])
-    prior = np.diff(sampler.bin_prior_cdf.numpy(), prepend=0.0)[failing_bin]
+    failing_bin = int(np.flatnonzero(sampler.arrays.bin_clip.numpy() == 3)[2])
+    prior = np.diff(sampler.arrays.bin_prior_cdf.numpy(), prepend=0.0)[failing_bin]
     envs = _Envs(device)
     _fail_bin(sampler, envs, failing_bin, iterations=6)
     _, _, start_bin = _draw(sampler, envs, rounds=8)
     frequency = np.mean(start_bin == failing_bin)
     assert prior < 0.1
     assert frequency > 0.6
-    rate = sampler.bin_failure_rate.numpy()
+    rate = sampler.arrays.bin_failure_rate.numpy()
     assert rate[failing_bin] > 0.5 and np.all(np.delete(rate, failing_bin) == 0.0)
 
 
@@ -118,30 +118,30 @@ def test_update_follows_documented_formula(library, device):
     rate = rng.uniform(0.0, 1.0, sampler.bin_count).astype(np.float32)
     episodes = rng.integers(0, 5, sampler.bin_count).astype(np.int32)
     failures = np.minimum(rng.integers(0, 5, sampler.bin_count), episodes).astype(np.int32)
-    sampler.bin_failure_rate.assign(rate)
-    sampler.bin_episode_count.assign(episodes)
-    sampler.bin_failure_count.assign(failures)
+    sampler.arrays.bin_failure_rate.assign(rate)
+    sampler.arrays.bin_episode_count.assign(episodes)
+    sampler.arrays.bin_failure_count.assign(failures)
     sampler.update()
 
     keep = (1.0 - 0.1) ** episodes
     want_rate = np.where(episodes > 0, keep * rate + (1.0 - keep) * failures / np.maximum(episodes, 1), rate)
-    np.testing.assert_allclose(sampler.bin_failure_rate.numpy(), want_rate, atol=CDF_TOLERANCE)
-    prior = np.diff(sampler.bin_prior_cdf.numpy().astype(np.float64), prepend=0.0)
+    np.testing.assert_allclose(sampler.arrays.bin_failure_rate.numpy(), want_rate, atol=CDF_TOLERANCE)
+    prior = np.diff(sampler.arrays.bin_prior_cdf.numpy().astype(np.float64), prepend=0.0)
     want_p = 0.25 * prior + 0.75 * want_rate / want_rate.sum()
     np.testing.assert_allclose(sampler.bin_probability(), want_p, atol=CDF_TOLERANCE)
-    assert not sampler.bin_episode_count.numpy().any() and not sampler.bin_failure_count.numpy().any()
+    assert not sampler.arrays.bin_episode_count.numpy().any() and not sampler.arrays.bin_failure_count.numpy().any()
 
 
 def test_failure_mass_is_per_start_frame(library, device):
     """With bins of unequal span (each clip's last one shorter), a bin's failure mass is its rate times its start
     frames: a one-frame tail bin failing as often as a full bin gets a fraction of its mass, not as much."""
     sampler = MotionSampler(library, 4, config=SamplerConfig(uniform_ratio=0.25))
-    span = sampler.bin_frame_span.numpy().astype(np.float64)
+    span = sampler.arrays.bin_frame_span.numpy().astype(np.float64)
     assert len(set(span)) > 1  # the spans differ
     rate = np.random.default_rng(1).uniform(0.1, 1.0, sampler.bin_count).astype(np.float32)
-    sampler.bin_failure_rate.assign(rate)
+    sampler.arrays.bin_failure_rate.assign(rate)
     sampler.update()  # no episodes counted: the rates stay, the CDF is rebuilt
-    prior = np.diff(sampler.bin_prior_cdf.numpy().astype(np.float64), prepend=0.0)
+    prior = np.diff(sampler.arrays.bin_prior_cdf.numpy().astype(np.float64), prepend=0.0)
     weight = rate * span
     np.testing.assert_allclose(sampler.bin_probability(), 0.25 * prior + 0.75 * weight / weight.sum(),
                                atol=CDF_TOLERANCE)
@@ -160,9 +160,9 @@ def test_real_clip_weight_scales_prior_and_failure_mass(device):
 
     adaptive = MotionSampler(weighted, 4, config=dataclasses.replace(config, mode=SamplingMode.ADAPTIVE,
                                                                      uniform_ratio=0.0))
-    adaptive.bin_failure_rate.fill_(0.5)
+    adaptive.arrays.bin_failure_rate.fill_(0.5)
     adaptive.update()
-    mass = adaptive.bin_frame_span.numpy() * np.where(adaptive.bin_clip.numpy() == 1, 3.0, 1.0)
+    mass = adaptive.arrays.bin_frame_span.numpy() * np.where(adaptive.arrays.bin_clip.numpy() == 1, 3.0, 1.0)
     np.testing.assert_allclose(adaptive.bin_probability(), mass / mass.sum(), atol=CDF_TOLERANCE)
     with pytest.raises(ValueError, match="real_clip_weight"):
         MotionSampler(weighted, 4, config=SamplerConfig(real_clip_weight=0.0))
@@ -172,8 +172,8 @@ def test_uniform_mode_keeps_prior_despite_failures(library, device):
     """In uniform mode failures are counted into the rates but the CDF stays the prior."""
     sampler = MotionSampler(library, ENV_COUNT, config=SamplerConfig(mode=SamplingMode.UNIFORM))
     _fail_bin(sampler, _Envs(device), failing_bin=0, iterations=2)
-    assert sampler.bin_failure_rate.numpy()[0] > 0.0
-    np.testing.assert_array_equal(sampler.bin_cdf.numpy(), sampler.bin_prior_cdf.numpy())
+    assert sampler.arrays.bin_failure_rate.numpy()[0] > 0.0
+    np.testing.assert_array_equal(sampler.arrays.bin_cdf.numpy(), sampler.arrays.bin_prior_cdf.numpy())
 
 
 def test_each_episode_is_counted_once(library, device):
@@ -184,8 +184,8 @@ def test_each_episode_is_counted_once(library, device):
     sampler.sample(everyone, envs.clip_id, envs.time)
     sampler.record_episodes(everyone, everyone)
     sampler.record_episodes(everyone, everyone)
-    assert sampler.bin_episode_count.numpy().sum() == ENV_COUNT
-    assert sampler.bin_failure_count.numpy().sum() == ENV_COUNT
+    assert sampler.arrays.bin_episode_count.numpy().sum() == ENV_COUNT
+    assert sampler.arrays.bin_failure_count.numpy().sum() == ENV_COUNT
 
 
 def test_masked_sampling_leaves_other_envs_untouched(library, device):
@@ -198,8 +198,8 @@ def test_masked_sampling_leaves_other_envs_untouched(library, device):
     sampler.sample(envs.mask(even), envs.clip_id, envs.time)
     clip_id, time = envs.clip_id.numpy(), envs.time.numpy()
     assert np.all(clip_id[~even] == -7) and np.all(time[~even] == -3.25)
-    assert np.all(sampler.env_start_bin.numpy()[~even] == -1)
-    np.testing.assert_array_equal(sampler.env_draw_count.numpy(), even.astype(np.int32))
+    assert np.all(sampler.arrays.env_start_bin.numpy()[~even] == -1)
+    np.testing.assert_array_equal(sampler.arrays.env_draw_count.numpy(), even.astype(np.int32))
     assert np.all(clip_id[even] >= 0) and np.all(time[even] >= 0.0)
 
 
@@ -236,7 +236,7 @@ def test_captured_sampling_draws_afresh_each_replay(library, device):
     first = envs.time.numpy().copy()
     wp.capture_launch(capture.graph)
     assert np.mean(first != envs.time.numpy()) > 0.8
-    np.testing.assert_array_equal(sampler.env_draw_count.numpy(), 3)
+    np.testing.assert_array_equal(sampler.arrays.env_draw_count.numpy(), 3)
 
 
 def test_state_dict_round_trip_reproduces_draws(library, device):
@@ -258,7 +258,7 @@ def test_state_dict_round_trip_reproduces_draws(library, device):
     draws_original = _draw(original, _Envs(device), rounds=2)
     for a, b in zip(draws_restored, draws_original, strict=True):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(restored.bin_failure_rate.numpy(), original.bin_failure_rate.numpy())
+    np.testing.assert_array_equal(restored.arrays.bin_failure_rate.numpy(), original.arrays.bin_failure_rate.numpy())
 
 
 def test_state_dict_refuses_other_config_or_envs(library, device):
