@@ -203,7 +203,7 @@ class TrackingEnv:
         def student():
             self._observe_student(self._all_envs, refilled)
 
-        stages = [("actions", actions), ("physics", self.sim._control_step), ("reference", reference),
+        stages = [("actions", actions), ("physics", self.sim.control_step), ("reference", reference),
                   ("dones_rewards", dones_and_rewards), ("observations", observations)]
         if c.auto_reset:
             stages.append(("resets", resets))

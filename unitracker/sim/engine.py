@@ -113,8 +113,12 @@ class Simulator:
 
     # Stepping -------------------------------------------------------------------------------------------------
 
-    def _control_step(self) -> None:
-        """The Warp work of one control step (recorded by :meth:`capture`)."""
+    def control_step(self) -> None:
+        """Launch the Warp work of one control step: ``decimation`` substeps, overflow bits, feet forces.
+
+        Only Warp launches on preallocated arrays, so it can be recorded in a graph: :meth:`capture` records it alone,
+        :class:`unitracker.env.TrackingEnv` inside its own step. :meth:`step` replays the recording.
+        """
         self.overflow.zero_()
         dt = self.config.physics_dt
         for substep in range(self.config.decimation):
@@ -134,7 +138,7 @@ class Simulator:
         capturing again.
         """
         with wp.ScopedCapture(device=self.device) as capture:
-            self._control_step()
+            self.control_step()
         self._graph = capture.graph
 
     def step(self) -> None:
@@ -146,7 +150,7 @@ class Simulator:
         if self._graph is not None:
             wp.capture_launch(self._graph)
         else:
-            self._control_step()
+            self.control_step()
         if self.config.strict:
             self.raise_on_overflow()
 
