@@ -28,6 +28,7 @@ from unitracker.eval.mujoco_sim import (
     gap_table,
 )
 from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx
+from unitracker.kernels.layout import JOINT_COUNT, PROPRIO_SIZE, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_QUAT
 
 OBS_ATOL = 1e-4
 """Host (float64) vs Warp (float32) observation; the quantities are O(1) to O(10)."""
@@ -116,8 +117,10 @@ def test_state_conversion_round_trips_and_pelvis_com_matches(env, mujoco_model):
     joint_qd = rng.normal(size=29)
     com = mujoco_model.body_ipos[1]
     qpos, qvel = mujoco_state_from_newton(joint_q, joint_qd, com)
-    np.testing.assert_allclose(qpos[3:7], joint_q[[6, 3, 4, 5]])
-    assert not np.allclose(qvel[:6], joint_qd[:6]), "origin vs COM and local vs world frames must differ"
+    x, y, z, w = joint_q[ROOT_QUAT:ROOT_COORD_COUNT]
+    np.testing.assert_allclose(qpos[ROOT_QUAT:ROOT_COORD_COUNT], [w, x, y, z])
+    root = slice(0, ROOT_DOF_COUNT)
+    assert not np.allclose(qvel[root], joint_qd[root]), "origin vs COM and local vs world frames must differ"
     back_q, back_qd = newton_state_from_mujoco(qpos, qvel, com)
     np.testing.assert_allclose(back_q, joint_q, atol=1e-12)
     np.testing.assert_allclose(back_qd, joint_qd, atol=1e-12)
@@ -136,8 +139,8 @@ def test_observation_builder_equals_the_env_student_observation(env, clips, cont
     builders = [StudentObservationBuilder.for_contract(contract) for _ in range(ENV_COUNT)]
     references = [ReferenceMotion(c) for c in clips]
     offsets = np.arange(1, contract.future_count + 1) / contract.control_rate_hz
-    last_action = np.zeros((ENV_COUNT, 23), np.float32)
-    proprio = 75 * contract.history_length
+    last_action = np.zeros((ENV_COUNT, JOINT_COUNT), np.float32)
+    proprio = PROPRIO_SIZE * contract.history_length
     generator = torch.Generator().manual_seed(0)
     for step in range(contract.history_length + 2):  # past the point where the reset fill has left the history
         expected = env.obs["student"].numpy()
@@ -150,7 +153,8 @@ def test_observation_builder_equals_the_env_student_observation(env, clips, cont
             p = builders[e].proprio(quat, joint_pos, joint_vel, ang_vel, last_action[e])
             builders[e].reset(p) if step == 0 else builders[e].push(p)
             obs = builders[e].observation(quat, references[e].future(ref_time[e] + offsets))
-            np.testing.assert_allclose(obs[proprio - 75:proprio], expected[e, proprio - 75:proprio], atol=OBS_ATOL,
+            now = slice(proprio - PROPRIO_SIZE, proprio)
+            np.testing.assert_allclose(obs[now], expected[e, now], atol=OBS_ATOL,
                                        err_msg=f"current proprio, env {e}, step {step}")
             np.testing.assert_allclose(obs[proprio:], expected[e, proprio:], atol=OBS_ATOL,
                                        err_msg=f"future frames, env {e}, step {step}")

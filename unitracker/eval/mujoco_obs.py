@@ -1,9 +1,10 @@
 """The deployable (student) observation computed on the host, from a plain-MuJoCo state and a motion clip.
 
-The same quantities as :mod:`unitracker.kernels.observations` (student), in NumPy, for one robot: a proprio history
-kept here (oldest first, refilled with the first step after a reset) and ``K`` future reference frames sampled from
-the clip like :mod:`unitracker.kernels.reference` does (lerp of positions and velocities, shortest-arc slerp of
-orientations, clamped at the clip's ends, frame times read their frame exactly).
+The same quantities as :mod:`unitracker.kernels.observations` (student), in NumPy, for one robot, in the layout of
+:mod:`unitracker.kernels.layout`. The proprio history is kept here: oldest first, refilled with the first step after a
+reset. The ``K`` future reference frames are sampled from the clip as :mod:`unitracker.kernels.reference` does: lerp
+of positions and velocities, shortest-arc slerp of orientations, clamped at the clip's ends, frame times read their
+frame exactly.
 
 State conventions at the MuJoCo boundary (Newton's on the right):
 
@@ -23,6 +24,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from unitracker.kernels.layout import (
+    FUTURE_BODY_POS,
+    FUTURE_FRAME_SIZE,
+    FUTURE_ROOT_ANG_VEL,
+    FUTURE_ROOT_HEIGHT,
+    FUTURE_ROOT_LIN_VEL,
+    FUTURE_ROOT_ROT,
+    JOINT_COUNT,
+    PROPRIO_GRAVITY,
+    PROPRIO_JOINT_POS,
+    PROPRIO_JOINT_VEL,
+    PROPRIO_LAST_ACTION,
+    PROPRIO_ROOT_ANG_VEL,
+    PROPRIO_SIZE,
+    ROOT_ANG_VEL,
+    ROOT_COORD_COUNT,
+    ROOT_DOF_COUNT,
+    ROOT_LIN_VEL,
+    ROOT_POS,
+    ROOT_QUAT,
+)
 from unitracker.motion.clip import MotionClip
 
 __all__ = [
@@ -42,6 +64,9 @@ __all__ = [
 FRAME_SNAP = 1.0e-6
 """Distance [frames] below which a motion time reads its frame exactly (``unitracker.kernels.math.FRAME_SNAP``)."""
 _SLERP_NLERP_DOT = 0.9995  # above this cosine slerp is replaced by nlerp, as in unitracker.kernels.math.quat_slerp
+# The free joint's quaternion in MuJoCo's qpos is (w, x, y, z), in Newton's joint_q (x, y, z, w); the rest agrees.
+_QPOS_XYZW = [ROOT_QUAT + 1, ROOT_QUAT + 2, ROOT_QUAT + 3, ROOT_QUAT]
+_JOINT_Q_WXYZ = [ROOT_QUAT + 3, ROOT_QUAT, ROOT_QUAT + 1, ROOT_QUAT + 2]
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -67,11 +92,11 @@ def mujoco_state_from_newton(joint_q: np.ndarray, joint_qd: np.ndarray, root_com
         root_com_b: Pelvis centre of mass in the pelvis frame [m], shape [3].
     """
     joint_q, joint_qd = np.asarray(joint_q, np.float64), np.asarray(joint_qd, np.float64)
-    rotation = quat_to_matrix(joint_q[3:7])
-    w_world = joint_qd[3:6]
-    v_origin = joint_qd[0:3] - np.cross(w_world, rotation @ np.asarray(root_com_b, np.float64))
-    qpos = np.concatenate([joint_q[0:3], joint_q[[6, 3, 4, 5]], joint_q[7:]])
-    qvel = np.concatenate([v_origin, rotation.T @ w_world, joint_qd[6:]])
+    rotation = quat_to_matrix(joint_q[ROOT_QUAT:ROOT_COORD_COUNT])
+    w_world = joint_qd[ROOT_ANG_VEL:ROOT_DOF_COUNT]
+    v_origin = joint_qd[ROOT_LIN_VEL:ROOT_ANG_VEL] - np.cross(w_world, rotation @ np.asarray(root_com_b, np.float64))
+    qpos = np.concatenate([joint_q[ROOT_POS:ROOT_QUAT], joint_q[_JOINT_Q_WXYZ], joint_q[ROOT_COORD_COUNT:]])
+    qvel = np.concatenate([v_origin, rotation.T @ w_world, joint_qd[ROOT_DOF_COUNT:]])
     return qpos, qvel
 
 
@@ -80,17 +105,18 @@ def newton_state_from_mujoco(qpos: np.ndarray, qvel: np.ndarray, root_com_b: np.
     """Newton ``(joint_q [30], joint_qd [29])`` of a MuJoCo ``(qpos [30], qvel [29])`` (the inverse of
     :func:`mujoco_state_from_newton`)."""
     qpos, qvel = np.asarray(qpos, np.float64), np.asarray(qvel, np.float64)
-    quat_xyzw = qpos[[4, 5, 6, 3]]
+    quat_xyzw = qpos[_QPOS_XYZW]
     rotation = quat_to_matrix(quat_xyzw)
-    w_world = rotation @ qvel[3:6]
-    v_com = qvel[0:3] + np.cross(w_world, rotation @ np.asarray(root_com_b, np.float64))
-    return (np.concatenate([qpos[0:3], quat_xyzw, qpos[7:]]), np.concatenate([v_com, w_world, qvel[6:]]))
+    w_world = rotation @ qvel[ROOT_ANG_VEL:ROOT_DOF_COUNT]
+    v_com = qvel[ROOT_LIN_VEL:ROOT_ANG_VEL] + np.cross(w_world, rotation @ np.asarray(root_com_b, np.float64))
+    return (np.concatenate([qpos[ROOT_POS:ROOT_QUAT], quat_xyzw, qpos[ROOT_COORD_COUNT:]]),
+            np.concatenate([v_com, w_world, qvel[ROOT_DOF_COUNT:]]))
 
 
 def robot_proprio_state(qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(root_quat_xyzw [4], joint_pos [23], joint_vel [23], root_ang_vel_b [3])`` of a MuJoCo G1 state with the
     wrists removed (``qpos`` [30], ``qvel`` [29])."""
-    return qpos[[4, 5, 6, 3]], qpos[7:], qvel[6:], qvel[3:6]
+    return (qpos[_QPOS_XYZW], qpos[ROOT_COORD_COUNT:], qvel[ROOT_DOF_COUNT:], qvel[ROOT_ANG_VEL:ROOT_DOF_COUNT])
 
 
 @dataclass(frozen=True)
@@ -221,11 +247,13 @@ class StudentObservationBuilder:
             future_count: Future reference frames ``K``.
         """
         self.default_joint_pos = np.asarray(default_joint_pos, np.float64)
+        if self.default_joint_pos.shape != (JOINT_COUNT,):
+            raise ValueError(f"default joint positions of shape {self.default_joint_pos.shape}, the layout has "
+                             f"{JOINT_COUNT} joints")
         self.history_length = history_length
         self.future_count = future_count
-        joint_count = self.default_joint_pos.shape[0]
-        self.proprio_size = 3 * joint_count + 6
-        self._history = np.zeros((history_length, self.proprio_size), np.float32)
+        self.proprio_size = PROPRIO_SIZE
+        self._history = np.zeros((history_length, PROPRIO_SIZE), np.float32)
 
     @classmethod
     def for_contract(cls, contract) -> StudentObservationBuilder:
@@ -237,8 +265,13 @@ class StudentObservationBuilder:
                 root_ang_vel_b: np.ndarray, last_action: np.ndarray) -> np.ndarray:
         """One proprio step [75]: ``q − q_default`` (23), ``q̇`` (23), root angular velocity in the root frame (3),
         projected gravity (3), the clipped action applied at the previous step (23)."""
-        return np.concatenate([np.asarray(joint_pos, np.float64) - self.default_joint_pos, joint_vel, root_ang_vel_b,
-                               projected_gravity(root_quat_xyzw), last_action]).astype(np.float32)
+        out = np.empty(PROPRIO_SIZE, np.float64)
+        out[PROPRIO_JOINT_POS:PROPRIO_JOINT_VEL] = np.asarray(joint_pos, np.float64) - self.default_joint_pos
+        out[PROPRIO_JOINT_VEL:PROPRIO_ROOT_ANG_VEL] = joint_vel
+        out[PROPRIO_ROOT_ANG_VEL:PROPRIO_GRAVITY] = root_ang_vel_b
+        out[PROPRIO_GRAVITY:PROPRIO_LAST_ACTION] = projected_gravity(root_quat_xyzw)
+        out[PROPRIO_LAST_ACTION:] = last_action
+        return out.astype(np.float32)
 
     def reset(self, proprio: np.ndarray) -> None:
         """Start an episode: every history slot holds ``proprio`` (a fresh episode has no past)."""
@@ -271,11 +304,13 @@ class StudentObservationBuilder:
         root_vel = (root_vel.reshape(count, 2, 3) @ rotation).reshape(count, 6)
         offsets = frames.body_pos_w - frames.body_pos_w[:, :1]
         body_pos = (offsets @ ref_rotation).reshape(count, -1)
-        out = np.empty((count, 13 + body_pos.shape[1]), np.float32)
-        out[:, 0] = frames.body_pos_w[:, 0, 2]
-        out[:, 1:4], out[:, 4:7] = relative[:, :, 0], relative[:, :, 1]
-        out[:, 7:13] = root_vel
-        out[:, 13:] = body_pos
+        out = np.empty((count, FUTURE_FRAME_SIZE), np.float32)
+        out[:, FUTURE_ROOT_HEIGHT] = frames.body_pos_w[:, 0, 2]
+        rot = FUTURE_ROOT_ROT
+        out[:, rot:rot + 3], out[:, rot + 3:rot + 6] = relative[:, :, 0], relative[:, :, 1]
+        out[:, FUTURE_ROOT_LIN_VEL:FUTURE_ROOT_ANG_VEL] = root_vel[:, :3]
+        out[:, FUTURE_ROOT_ANG_VEL:FUTURE_BODY_POS] = root_vel[:, 3:]
+        out[:, FUTURE_BODY_POS:] = body_pos
         return out.reshape(-1)
 
     def observation(self, root_quat_xyzw: np.ndarray, frames: ReferenceFrames) -> np.ndarray:

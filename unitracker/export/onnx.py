@@ -9,8 +9,8 @@ with a dynamic batch axis ``N`` and opset 17 or later. ``J`` is 23, the actuated
 or 29, every joint of the robot in :data:`unitracker.robot.JOINT_NAMES` order (:attr:`OutputJoints.ALL`, what 29-DoF
 deploy stacks expect): then the six wrist entries are constants, action 0 and target the default pose (0 rad), as the
 wrists were welded there in training. Whatever normalisation the policy applies is inside it, so it runs exactly once
-(the wrapper adds none). ``D`` and the order of the observation entries are those of
-:mod:`unitracker.kernels.observations` (student), described field by field in the file.
+(the wrapper adds none). ``D`` and the order of the observation entries are the student observation's of
+:mod:`unitracker.kernels.layout`, described field by field in the file.
 
 Metadata (``metadata_props``) in two dialects side by side:
 
@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from unitracker import robot
+from unitracker.kernels.layout import FUTURE_FIELDS, FUTURE_FRAME_SIZE, PROPRIO_FIELDS, PROPRIO_SIZE
 
 __all__ = [
     "FORMAT_VERSION",
@@ -75,23 +76,31 @@ VELOCITY_CONVENTION = (
     "pelvis angular velocity expressed in the pelvis frame; joint velocities are hinge rates [rad/s]"
 )
 
-_PROPRIO_FIELDS = (
-    ("joint_pos_rel", 23, "rad", "joint space: q - default_joint_pos, joint_names order"),
-    ("joint_vel", 23, "rad/s", "joint space: hinge rates, joint_names order"),
-    ("root_ang_vel_b", 3, "rad/s", "root (pelvis) frame: R_root^T w_root"),
-    ("projected_gravity_b", 3, "1", "root frame: R_root^T (0, 0, -1)"),
-    ("last_action", 23, "action", "the clipped action the policy output at the previous control step, before any "
-                                  "actuation delay (0 after a reset)"),
-)
-_FUTURE_FIELDS = (
-    ("ref_root_height", 1, "m", "world z of the reference pelvis"),
-    ("ref_root_rot_6d", 6, "1", "current root frame: first then second column of the rotation matrix of "
-                                "q_root^-1 * q_ref_root"),
-    ("ref_root_lin_vel_b", 3, "m/s", "current root frame: R_root^T v_ref_root (link-origin velocity)"),
-    ("ref_root_ang_vel_b", 3, "rad/s", "current root frame: R_root^T w_ref_root"),
-    ("ref_body_pos_r", 3 * len(robot.BODY_NAMES), "m", "reference root frame: R_ref_root^T (p_ref_b - p_ref_root) "
-                                                       "for each body in body_names order, 3 entries per body"),
-)
+
+def _fields(starts: tuple[int, ...], size: int, described: tuple[tuple[str, str, str], ...]) -> tuple:
+    """``(name, size, unit, frame)`` per field of a block of ``size`` entries whose fields start at ``starts``."""
+    stops = starts[1:] + (size,)
+    return tuple((name, stop - start, unit, frame)
+                 for start, stop, (name, unit, frame) in zip(starts, stops, described, strict=True))
+
+
+_PROPRIO_FIELDS = _fields(PROPRIO_FIELDS, PROPRIO_SIZE, (
+    ("joint_pos_rel", "rad", "joint space: q - default_joint_pos, joint_names order"),
+    ("joint_vel", "rad/s", "joint space: hinge rates, joint_names order"),
+    ("root_ang_vel_b", "rad/s", "root (pelvis) frame: R_root^T w_root"),
+    ("projected_gravity_b", "1", "root frame: R_root^T (0, 0, -1)"),
+    ("last_action", "action", "the clipped action the policy output at the previous control step, before any "
+                              "actuation delay (0 after a reset)"),
+))
+_FUTURE_FIELDS = _fields(FUTURE_FIELDS, FUTURE_FRAME_SIZE, (
+    ("ref_root_height", "m", "world z of the reference pelvis"),
+    ("ref_root_rot_6d", "1", "current root frame: first then second column of the rotation matrix of "
+                             "q_root^-1 * q_ref_root"),
+    ("ref_root_lin_vel_b", "m/s", "current root frame: R_root^T v_ref_root (link-origin velocity)"),
+    ("ref_root_ang_vel_b", "rad/s", "current root frame: R_root^T w_ref_root"),
+    ("ref_body_pos_r", "m", "reference root frame: R_ref_root^T (p_ref_b - p_ref_root) for each body in "
+                            "body_names order, 3 entries per body"),
+))
 
 
 class OutputJoints(Enum):

@@ -15,15 +15,12 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.asset import G1_USD_PATH
+from unitracker.kernels.layout import ROOT_COORD_COUNT
 
 __all__ = ["RobotLayout", "SimConfig", "build_model", "load_g1_template"]
 
-ROOT_COORD_COUNT = 7
-"""Free-joint coordinates per world: position [m] then quaternion (x, y, z, w)."""
 GROUND_FRICTION = 1e-3
 """Friction of the ground plane: below any robot value, above MuJoCo's minimum (1e-5)."""
-ROOT_DOF_COUNT = 6
-"""Free-joint velocities per world: COM linear velocity [m/s] then angular velocity [rad/s], world frame."""
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,9 @@
 """The physics core: N G1 worlds on SolverMuJoCo (MuJoCo-Warp), stepped one control step at a time.
 
-One control step is ``decimation`` physics steps of ``physics_dt``; it is recorded once as a Warp graph (CUDA
-graphs on GPU, Warp's CPU graphs on CPU) and replayed. During the step the solver's per-world overflow bitmask is
-OR-ed into :attr:`Simulator.overflow`, and the feet contact forces of the last substep are exported, so that
-nothing is lost silently: strict mode raises on the first overflowing world; otherwise the bits stay per world for
-the environment's guards to act on.
+One control step is ``decimation`` physics steps of ``physics_dt``. It is recorded once as a Warp graph (CUDA graphs
+on GPU, Warp's CPU graphs on CPU) and replayed. During the step the solver's per-world overflow bits are OR-ed into
+:attr:`Simulator.overflow`, and the feet contact forces of the last substep are exported. Nothing is lost silently:
+strict mode raises on the first overflowing world; otherwise the bits stay per world for the env's guards.
 """
 
 from __future__ import annotations
@@ -12,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from unitracker.sim.builder import ROOT_COORD_COUNT, SimConfig, build_model
+from unitracker.kernels.layout import ROOT_COORD_COUNT
+from unitracker.sim.builder import SimConfig, build_model
 
 __all__ = ["Simulator"]
 

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import warp as wp
 
-from unitracker.sim.builder import ROOT_COORD_COUNT, ROOT_DOF_COUNT
+from unitracker.kernels.layout import ROOT_COORD_COUNT, ROOT_DOF_COUNT
 
 if TYPE_CHECKING:
     import torch
