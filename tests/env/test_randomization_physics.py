@@ -10,6 +10,7 @@ import torch
 
 from unitracker.env import TrackingEnv, teacher_env_config
 from unitracker.env.config import RandomizationConfig
+from unitracker.kernels.layout import PRIVILEGED_ACTION_DELAY
 from unitracker.motion.library import MotionLibrary
 
 ENV_COUNT = 4
@@ -80,7 +81,7 @@ def test_link_mass_scales_the_ground_reaction(env_clips, device):
                     gain_scale=10.0, action_std=0.0)
     env = heavy["env"]
     mass = env.sim.model.body_mass.numpy().reshape(ENV_COUNT, -1)
-    nominal_mass = env._nominal["body_mass"].numpy()
+    nominal_mass = env.nominal.body_mass.numpy()
     np.testing.assert_allclose(mass, 1.2 * nominal_mass, rtol=1e-6)
     weight = 1.2 * nominal_mass.sum(axis=1) * 9.81
     np.testing.assert_allclose(np.median(heavy["feet_z"][-10:], axis=0), weight, rtol=0.03)
@@ -91,10 +92,10 @@ def test_delays_vary_across_envs_and_stay_in_range(env_clips, device):
     base = teacher_env_config(16)
     config = dataclasses.replace(base, randomization=dataclasses.replace(OFF, delay=True))
     env = TrackingEnv(config, MotionLibrary.from_clips(env_clips, device=device), device=device)
-    delay = env._action_delay.numpy()
+    delay = env.data.action_delay.numpy()
     assert delay.min() >= 0 and delay.max() <= config.action.max_delay_steps
     assert len(np.unique(delay)) >= 2
-    np.testing.assert_array_equal(env._privileged.numpy()[:, 7], delay)
+    np.testing.assert_array_equal(env.data.privileged.numpy()[:, PRIVILEGED_ACTION_DELAY], delay)
 
 
 def test_observation_noise_changes_only_the_student_view(env_clips, device, nominal):

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from unitracker.env import TrackingEnv, teacher_env_config
+from unitracker.kernels.layout import PROPRIO_LAST_ACTION, TEACHER_LAST_ACTION
 from unitracker.kernels.terminations import DoneReason
 from unitracker.motion.library import MotionLibrary
 
@@ -29,7 +30,7 @@ def random_actions(step: int) -> torch.Tensor:
 def snapshot(env: TrackingEnv) -> dict[str, np.ndarray]:
     out = {f"obs_{k}": v.numpy().copy() for k, v in env.obs.items()}
     out |= {"reward": env.reward.numpy().copy(), "joint_q": env.sim.state.joint_q.numpy().reshape(ENV_COUNT, -1).copy(),
-            "ref_time": env.reference.ref_time.numpy().copy(), "history": env._history.numpy().copy(),
+            "ref_time": env.reference.ref_time.numpy().copy(), "history": env.data.history.numpy().copy(),
             "episode_step": env.episode_step.numpy().copy()}
     return out
 
@@ -79,7 +80,7 @@ def test_history_is_fresh_right_after_reset(env):
     """Reset env 2 mid-run: every history slot of env 2 holds its first proprio; the student obs repeats it."""
     run(env, 5)
     env.reset_envs([2])
-    history = env._history.numpy()[2]
+    history = env.data.history.numpy()[2]
     assert np.all(history == history[0])
     proprio = env.obs_layout.proprio_size
     student = env.obs["student"].numpy()[2]
@@ -135,7 +136,7 @@ def test_resets_leave_every_window_and_robot_state_current(env_clips, device):
     assert env.sampler.arrays.bin_episode_count.numpy().sum() > 0, "no auto reset happened: the test tests nothing"
     before = _derived_arrays(env)
     update_reference(env.library, env.reference)
-    update_robot_state(env.sim.model, env.sim.state, env.env_count, env.body_count, env.robot)
+    update_robot_state(env.sim.model, env.sim.state, env.robot)
     after = _derived_arrays(env)
     for key in before:
         np.testing.assert_array_equal(before[key], after[key], err_msg=key)
@@ -270,10 +271,10 @@ def test_previous_action_is_the_commanded_one_under_delay(env_clips, device):
     config = teacher_env_config(ENV_COUNT)
     env = make_env(env_clips, device, randomization=dataclasses.replace(config.randomization, dynamics=True,
                                                                           delay=True))
-    assert np.any(env._action_delay.numpy() > 0)  # the delay line is exercised
+    assert np.any(env.data.action_delay.numpy() > 0)  # the delay line is exercised
     layout, clip = env.obs_layout, env.config.action.clip
-    teacher_at = 1 + 15 * layout.body_count + 2 * layout.joint_count
-    student_at = (layout.history_length - 1) * layout.proprio_size + 2 * layout.joint_count + 6
+    teacher_at = TEACHER_LAST_ACTION
+    student_at = (layout.history_length - 1) * layout.proprio_size + PROPRIO_LAST_ACTION
     for k in range(3):
         actions = 3.0 * random_actions(k)  # large enough that the clip acts
         env.step(actions)

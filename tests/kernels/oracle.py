@@ -1,6 +1,7 @@
 """NumPy oracles shared by the kernel tests: quaternion and frame helpers, random scenes, and scene transforms.
 
-Everything is float64 NumPy, written from the kernels' docstrings and independent of the kernel code.
+Everything is float64 NumPy, written from the kernels' docstrings and the named offsets of
+:mod:`unitracker.kernels.layout`, independent of the kernel code.
 Quaternions are (x, y, z, w) and rotate body-frame vectors into the world frame, as in
 :mod:`unitracker.kernels.math`. Leading axes broadcast.
 """
@@ -9,11 +10,20 @@ from __future__ import annotations
 
 import numpy as np
 
-BODY_COUNT = 30
-JOINT_COUNT = 29
-ACTUATED_COUNT = 23
-ROOT_COORD_COUNT = 7
-ROOT_DOF_COUNT = 6
+from unitracker import robot
+from unitracker.kernels.layout import (
+    BODY_COUNT,
+    ROOT_ANG_VEL,
+    ROOT_COORD_COUNT,
+    ROOT_DOF_COUNT,
+    ROOT_LIN_VEL,
+    ROOT_POS,
+    ROOT_QUAT,
+)
+from unitracker.kernels.layout import JOINT_COUNT as ACTUATED_COUNT
+
+JOINT_COUNT = len(robot.JOINT_NAMES)
+"""All joints of a reference (29); the robot actuates :data:`ACTUATED_COUNT` (23) of them."""
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -133,11 +143,11 @@ def rotate_scene_about_z(scene: dict[str, np.ndarray], angle: float, shift_xy: t
     for key in ("body_lin_vel", "body_ang_vel", "ref_body_lin_vel", "ref_body_ang_vel", "feet_force"):
         out[key] = quat_rotate(turn, scene[key])
     joint_q = scene["joint_q"].copy()
-    joint_q[:, :3] = out["body_pos"][:, 0]
-    joint_q[:, 3:7] = out["body_quat"][:, 0]
+    joint_q[:, ROOT_POS:ROOT_QUAT] = out["body_pos"][:, 0]
+    joint_q[:, ROOT_QUAT:ROOT_COORD_COUNT] = out["body_quat"][:, 0]
     out["joint_q"] = joint_q
     joint_qd = scene["joint_qd"].copy()
-    joint_qd[:, :3] = quat_rotate(turn, scene["joint_qd"][:, :3])
-    joint_qd[:, 3:6] = quat_rotate(turn, scene["joint_qd"][:, 3:6])
+    for start in (ROOT_LIN_VEL, ROOT_ANG_VEL):
+        joint_qd[:, start:start + 3] = quat_rotate(turn, scene["joint_qd"][:, start:start + 3])
     out["joint_qd"] = joint_qd
     return out

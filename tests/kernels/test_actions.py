@@ -3,15 +3,19 @@ action it reports (what the policy observes), which no delay touches."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import warp as wp
 
+from structs import tracking_data, tracking_model
 from unitracker.kernels.actions import apply_actions, check_actions
+from unitracker.kernels.layout import JOINT_COUNT, ROOT_COORD_COUNT
 from unitracker.kernels.reset import clear_env_buffers
 
 TOLERANCE = 1e-5
-JOINT_COUNT = 23
-COORD_COUNT = 30
+COORD_COUNT = ROOT_COORD_COUNT + JOINT_COUNT
+HINGES = slice(ROOT_COORD_COUNT, None)
 ACTION_CLIP = 1.5
 MAX_DELAY = 2
 SENTINEL = 7.0
@@ -24,31 +28,25 @@ class _Line:
         self.default_pos = rng.uniform(-0.5, 0.5, JOINT_COUNT)
         self.scale = rng.uniform(0.1, 0.6, JOINT_COUNT)
         self.device = device
-        f32 = np.float32
-        self.wp_default = wp.array(self.default_pos.astype(f32), device=device)
-        self.wp_scale = wp.array(self.scale.astype(f32), device=device)
-        self.action = wp.zeros((env_count, JOINT_COUNT), dtype=float, device=device)
-        self.delay = wp.zeros(env_count, dtype=wp.int32, device=device)
-        self.episode_step = wp.zeros(env_count, dtype=wp.int32, device=device)
-        self.line = wp.zeros((env_count, MAX_DELAY + 1, JOINT_COUNT), dtype=float, device=device)
-        self.clipped = wp.zeros((env_count, JOINT_COUNT), dtype=float, device=device)
-        self.target = wp.full((env_count, COORD_COUNT), SENTINEL, dtype=float, device=device)
-        self.last_action = wp.zeros((env_count, JOINT_COUNT), dtype=float, device=device)
-        self.pending = wp.zeros(env_count, dtype=wp.bool, device=device)
+        self.model = tracking_model(env_count, device, default_pos=self.default_pos, action_scale=self.scale,
+                                    action_clip=ACTION_CLIP)
+        self.data = tracking_data(env_count, device, max_delay=MAX_DELAY,
+                                  joint_target_q=np.full((env_count, COORD_COUNT), SENTINEL))
+        d = self.data
+        self.action, self.delay, self.episode_step = d.action, d.action_delay, d.episode_step
+        self.line, self.clipped, self.target = d.action_line, d.clipped_action, d.joint_target_q
 
     def step(self, action: np.ndarray) -> None:
         self.action.assign(action.astype(np.float32))
-        apply_actions(self.wp_default, self.wp_scale, ACTION_CLIP, self.action, self.delay, self.episode_step,
-                      self.line, self.clipped, self.target)
+        apply_actions(self.model, self.data)
         self.episode_step.assign(self.episode_step.numpy() + 1)
 
     def reset(self, mask: np.ndarray) -> None:
-        clear_env_buffers(wp.array(mask, dtype=wp.bool, device=self.device), self.last_action, self.line,
-                          self.episode_step, self.pending)
+        clear_env_buffers(self.data, wp.array(mask, dtype=wp.bool, device=self.device))
 
 
 def test_clip_scale_and_default_offset(device):
-    """Without delay, write default + scale · clip(a) to entries 7.. and leave the root entries alone."""
+    """Without delay, write default + scale · clip(a) to the hinge entries and leave the root entries alone."""
     rng = np.random.default_rng(0)
     env_count = 6
     line = _Line(env_count, device, rng)
@@ -58,8 +56,8 @@ def test_clip_scale_and_default_offset(device):
     clipped = np.clip(action, -ACTION_CLIP, ACTION_CLIP)
     np.testing.assert_allclose(line.clipped.numpy(), clipped, atol=TOLERANCE)
     target = line.target.numpy()
-    np.testing.assert_allclose(target[:, 7:], line.default_pos + line.scale * clipped, atol=TOLERANCE)
-    np.testing.assert_array_equal(target[:, :7], SENTINEL)
+    np.testing.assert_allclose(target[:, HINGES], line.default_pos + line.scale * clipped, atol=TOLERANCE)
+    np.testing.assert_array_equal(target[:, :ROOT_COORD_COUNT], SENTINEL)
 
 
 def _delayed_oracle(actions: np.ndarray, delay: np.ndarray, step: int, episode_start: np.ndarray) -> np.ndarray:
@@ -89,7 +87,7 @@ def test_delay_line_zero_one_two(device):
         want = _delayed_oracle(actions, delay, t, episode_start)
         np.testing.assert_allclose(line.clipped.numpy(), np.clip(actions[t], -ACTION_CLIP, ACTION_CLIP),
                                    atol=TOLERANCE, err_msg=f"step {t}")
-        np.testing.assert_allclose(line.target.numpy()[:, 7:], line.default_pos + line.scale * want, atol=TOLERANCE,
+        np.testing.assert_allclose(line.target.numpy()[:, HINGES], line.default_pos + line.scale * want, atol=TOLERANCE,
                                    err_msg=f"step {t}")
     assert np.array_equal(line.episode_step.numpy(), step_count - episode_start)
 
@@ -105,7 +103,7 @@ def test_first_steps_after_reset_hold_default_pose(device):
     line.reset(np.array([True, True, True]))
     action = rng.normal(size=(3, JOINT_COUNT))
     line.step(action)
-    np.testing.assert_allclose(line.target.numpy()[:, 7:], np.tile(line.default_pos, (3, 1)), atol=TOLERANCE)
+    np.testing.assert_allclose(line.target.numpy()[:, HINGES], np.tile(line.default_pos, (3, 1)), atol=TOLERANCE)
     np.testing.assert_allclose(line.clipped.numpy(), np.clip(action, -ACTION_CLIP, ACTION_CLIP), atol=TOLERANCE)
 
 
@@ -117,12 +115,12 @@ def test_nonfinite_actions_are_flagged_and_zeroed_per_env(device):
     action[1, 4], action[3, 0], action[3, 9] = np.nan, np.inf, -np.inf
     line = _Line(5, device, rng)
     line.action.assign(action)
-    finite = wp.zeros(5, dtype=wp.bool, device=device)
-    check_actions(line.action, finite)
+    line.data = dataclasses.replace(line.data, action_finite=wp.zeros(5, dtype=wp.bool, device=device))
+    finite = line.data.action_finite
+    check_actions(line.data)
     np.testing.assert_array_equal(finite.numpy(), [True, False, True, False, True])
     out = line.action.numpy()
     np.testing.assert_array_equal(out[[1, 3]], 0.0)
     np.testing.assert_array_equal(out[[0, 2, 4]], action[[0, 2, 4]])
-    apply_actions(line.wp_default, line.wp_scale, ACTION_CLIP, line.action, line.delay, line.episode_step,
-                  line.line, line.clipped, line.target)
-    np.testing.assert_allclose(line.target.numpy()[1, 7:], line.default_pos, atol=TOLERANCE)
+    apply_actions(line.model, line.data)
+    np.testing.assert_allclose(line.target.numpy()[1, HINGES], line.default_pos, atol=TOLERANCE)

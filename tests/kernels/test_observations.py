@@ -6,6 +6,8 @@ tests turn the whole scene about world z and move it in x and y, which no observ
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import warp as wp
@@ -13,6 +15,7 @@ import warp as wp
 from oracle import (
     ACTUATED_COUNT,
     BODY_COUNT,
+    JOINT_COUNT,
     gravity_projected,
     quat_conjugate,
     quat_multiply,
@@ -21,12 +24,34 @@ from oracle import (
     rotate_scene_about_z,
     rotation_6d,
 )
+from structs import tracking_data, tracking_model
+from unitracker.kernels.layout import (
+    CRITIC_FEET_FORCE,
+    CRITIC_SIZE,
+    FEET_COUNT,
+    FUTURE_BODY_POS,
+    FUTURE_FRAME_SIZE,
+    FUTURE_ROOT_ANG_VEL,
+    FUTURE_ROOT_LIN_VEL,
+    FUTURE_ROOT_ROT,
+    PRIVILEGED_SIZE,
+    PROPRIO_FIELDS,
+    PROPRIO_LAST_ACTION,
+    PROPRIO_SIZE,
+    ROOT_COORD_COUNT,
+    ROOT_DOF_COUNT,
+    TEACHER_BODY,
+    TEACHER_GOAL,
+    TEACHER_GOAL_JOINT_POS,
+    TEACHER_JOINT_POS,
+    TEACHER_JOINT_VEL,
+    TEACHER_LAST_ACTION,
+    TEACHER_SIZE,
+    ObsLayout,
+)
 from unitracker.kernels.math import rng_state
 from unitracker.kernels.observations import (
     _NOISE_PURPOSE,
-    CRITIC_EXTRA_COUNT,
-    PROPRIO_COUNT,
-    ObsLayout,
     critic_observations,
     push_history,
     student_observations,
@@ -40,12 +65,11 @@ TOLERANCE = 1e-5
 ENV_COUNT = 6
 FUTURE_COUNT = 3
 HISTORY_LENGTH = 4
-PRIVILEGED_COUNT = 8
 SEED = 11
 NOISE_SCALE = (0.02, 0.3, 0.4, 0.1, 0.0)  # per proprio group: joint pos, joint vel, root ang vel, gravity, action
-PROPRIO_GROUPS = ((0, 23), (23, 46), (46, 49), (49, 52), (52, 75))
+PROPRIO_GROUPS = tuple(zip(PROPRIO_FIELDS, PROPRIO_FIELDS[1:] + (PROPRIO_SIZE,)))  # (start, stop) per group
 SENTINEL = 7.0
-LAYOUT = ObsLayout(BODY_COUNT, ACTUATED_COUNT, HISTORY_LENGTH, FUTURE_COUNT)
+LAYOUT = ObsLayout(HISTORY_LENGTH, FUTURE_COUNT)
 
 
 def _f32(x: np.ndarray) -> np.ndarray:
@@ -67,18 +91,19 @@ class _Scene:
             getattr(self.reference, f"ref_{name}_w").assign(_f32(scene[f"ref_{name}"]))
         self.reference.ref_joint_pos.assign(_f32(scene["ref_joint_pos"]))
         self.reference.ref_joint_vel.assign(_f32(scene["ref_joint_vel"]))
-        self.joint_q = wp.array(_f32(scene["joint_q"]), device=device)
-        self.joint_qd = wp.array(_f32(scene["joint_qd"]), device=device)
-        self.last_action = wp.array(_f32(scene["last_action"]), device=device)
-        self.feet_force = wp.array(_f32(scene["feet_force"]), dtype=wp.vec3, device=device)
         self.default_pos = rng.uniform(-0.5, 0.5, ACTUATED_COUNT)
-        self.actuated_index = np.sort(rng.choice(29, ACTUATED_COUNT, replace=False))
-        self.wp_default_pos = wp.array(_f32(self.default_pos), device=device)
-        self.wp_actuated_index = wp.array(self.actuated_index.astype(np.int32), device=device)
-        self.privileged = rng.normal(size=(e, PRIVILEGED_COUNT))
+        self.actuated_index = np.sort(rng.choice(JOINT_COUNT, ACTUATED_COUNT, replace=False))
+        self.privileged = rng.normal(size=(e, PRIVILEGED_SIZE))
         self.time_left = np.resize([-0.5, 0.0, 0.3, 0.999, 1.0, 2.5], e)
-        self.wp_privileged = wp.array(_f32(self.privileged), device=device)
-        self.wp_time_left = wp.array(_f32(self.time_left), device=device)
+        self.reference.ref_time_left.assign(_f32(self.time_left))
+        self.model = tracking_model(e, device, default_pos=self.default_pos, actuated_index=self.actuated_index,
+                                    noise_seed=SEED)
+        self.data = tracking_data(e, device, history_length=HISTORY_LENGTH, future_count=FUTURE_COUNT,
+                                  joint_q=scene["joint_q"], joint_qd=scene["joint_qd"],
+                                  last_action=scene["last_action"], feet_force=scene["feet_force"],
+                                  privileged=self.privileged)
+        self.joint_q, self.joint_qd = self.data.joint_q, self.data.joint_qd
+        self.last_action = self.data.last_action
 
     def mask(self, values=None) -> wp.array:
         values = np.ones(self.np["body_pos"].shape[0], dtype=bool) if values is None else values
@@ -86,29 +111,31 @@ class _Scene:
 
     def teacher(self, mask=None, fill: float = 0.0) -> wp.array:
         obs = wp.full((self.robot.finite.shape[0], LAYOUT.teacher_size), fill, dtype=float, device=self.device)
-        teacher_observations(self.wp_default_pos, self.wp_actuated_index, self.mask(mask), self.robot, self.joint_q,
-                             self.joint_qd, self.last_action, self.reference, obs)
+        teacher_observations(self.model, dataclasses.replace(self.data, teacher=obs), self.robot, self.reference,
+                             self.mask(mask))
         return obs
 
     def critic(self, teacher: wp.array, mask=None, fill: float = 0.0) -> wp.array:
         obs = wp.full((teacher.shape[0], LAYOUT.critic_size), fill, dtype=float, device=self.device)
-        critic_observations(self.mask(mask), teacher, self.robot, self.feet_force, self.wp_privileged,
-                            self.wp_time_left, obs)
+        critic_observations(dataclasses.replace(self.data, teacher=teacher, critic=obs), self.robot, self.reference,
+                            self.mask(mask))
         return obs
 
     def history(self) -> tuple[wp.array, wp.array]:
         e = self.robot.finite.shape[0]
-        return (wp.zeros((e, HISTORY_LENGTH, PROPRIO_COUNT), dtype=float, device=self.device),
+        return (wp.zeros((e, HISTORY_LENGTH, PROPRIO_SIZE), dtype=float, device=self.device),
                 wp.zeros(e, dtype=wp.int32, device=self.device))
 
     def push(self, history, head, reset, *, noise=(0.0,) * 5, step: int = 0, mask=None) -> None:
-        push_history(self.wp_default_pos, wp.array(_f32(noise), device=self.device), SEED, self.mask(mask),
-                     self.mask(reset), wp.array([step], dtype=wp.int32, device=self.device), self.robot,
-                     self.joint_q, self.joint_qd, self.last_action, history, head)
+        model = dataclasses.replace(self.model, noise_scale=wp.array(_f32(noise), device=self.device))
+        data = dataclasses.replace(self.data, history=history, history_head=head,
+                                   step_count=wp.array([step], dtype=wp.int32, device=self.device))
+        push_history(model, data, self.robot, self.mask(mask), self.mask(reset))
 
     def student(self, history, head) -> wp.array:
         obs = wp.zeros((history.shape[0], LAYOUT.student_size), dtype=float, device=self.device)
-        student_observations(history, head, self.robot, self.reference, obs)
+        student_observations(dataclasses.replace(self.data, history=history, history_head=head, student=obs),
+                             self.robot, self.reference)
         return obs
 
 
@@ -123,7 +150,7 @@ def _teacher_oracle(s: _Scene) -> np.ndarray:
     bodies = np.concatenate([
         quat_rotate_inv(q_root, p - p_root), rotation_6d(quat_multiply(root_inv, q)),
         quat_rotate_inv(q_root, v), quat_rotate_inv(q_root, w)], axis=-1)
-    hinge_q, hinge_qd = n["joint_q"][:, 7:], n["joint_qd"][:, 6:]
+    hinge_q, hinge_qd = n["joint_q"][:, ROOT_COORD_COUNT:], n["joint_qd"][:, ROOT_DOF_COUNT:]
     goal_p, goal_q = n["ref_body_pos"][:, 1], n["ref_body_quat"][:, 1]
     goal = np.concatenate([
         quat_rotate_inv(q_root, goal_p - p),
@@ -140,13 +167,14 @@ def _teacher_oracle(s: _Scene) -> np.ndarray:
 
 def _critic_extras_oracle(s: _Scene) -> np.ndarray:
     feet = quat_rotate_inv(s.np["body_quat"][:, :1], s.np["feet_force"]) / 100.0
-    return np.concatenate([feet.reshape(-1, 6), s.privileged, np.clip(s.time_left, 0.0, 1.0)[:, None]], axis=-1)
+    return np.concatenate([feet.reshape(-1, 3 * FEET_COUNT), s.privileged, np.clip(s.time_left, 0.0, 1.0)[:, None]],
+                          axis=-1)
 
 
 def _proprio_oracle(s: _Scene) -> np.ndarray:
     n = s.np
     q_root = n["body_quat"][:, 0]
-    return np.concatenate([n["joint_q"][:, 7:] - s.default_pos, n["joint_qd"][:, 6:],
+    return np.concatenate([n["joint_q"][:, ROOT_COORD_COUNT:] - s.default_pos, n["joint_qd"][:, ROOT_DOF_COUNT:],
                            quat_rotate_inv(q_root, n["body_ang_vel"][:, 0]), gravity_projected(q_root),
                            n["last_action"]], axis=-1)
 
@@ -178,25 +206,26 @@ def scene(device) -> _Scene:
 
 def test_layout_sizes_match_the_documented_blocks():
     """Count the documented blocks: 1 + 15·30 + 3·23 + 24·30 + 23 teacher, + 15 critic, 75 proprio, 103 future."""
-    assert LAYOUT.teacher_size == 1 + 15 * 30 + 3 * 23 + 24 * 30 + 23
-    assert LAYOUT.critic_size == LAYOUT.teacher_size + 6 + PRIVILEGED_COUNT + 1
-    assert CRITIC_EXTRA_COUNT == 6 + PRIVILEGED_COUNT + 1
-    assert LAYOUT.proprio_size == PROPRIO_COUNT == 23 + 23 + 3 + 3 + 23
-    assert LAYOUT.future_frame_size == 1 + 6 + 3 + 3 + 3 * 30
+    assert LAYOUT.teacher_size == TEACHER_SIZE == 1 + 15 * 30 + 3 * 23 + 24 * 30 + 23
+    assert LAYOUT.critic_size == CRITIC_SIZE == LAYOUT.teacher_size + 6 + PRIVILEGED_SIZE + 1
+    assert CRITIC_SIZE - CRITIC_FEET_FORCE == 6 + PRIVILEGED_SIZE + 1 and PRIVILEGED_SIZE == 8
+    assert LAYOUT.proprio_size == PROPRIO_SIZE == 23 + 23 + 3 + 3 + 23
+    assert LAYOUT.future_frame_size == FUTURE_FRAME_SIZE == 1 + 6 + 3 + 3 + 3 * 30
     assert LAYOUT.student_size == HISTORY_LENGTH * 75 + FUTURE_COUNT * LAYOUT.future_frame_size
+    assert (LAYOUT.body_count, LAYOUT.joint_count) == (BODY_COUNT, ACTUATED_COUNT) == (30, 23)
 
 
 # Teacher and critic ------------------------------------------------------------------------------------------------
 
 
 _TEACHER_BLOCKS = {  # name: (start, stop) in the teacher vector
-    "root_height": (0, 1),
-    "bodies": (1, 1 + 15 * 30),
-    "joint_pos": (451, 474),
-    "joint_vel": (474, 497),
-    "last_action": (497, 520),
-    "goal_bodies": (520, 520 + 24 * 30),
-    "goal_joints": (1240, 1263),
+    "root_height": (0, TEACHER_BODY),
+    "bodies": (TEACHER_BODY, TEACHER_JOINT_POS),
+    "joint_pos": (TEACHER_JOINT_POS, TEACHER_JOINT_VEL),
+    "joint_vel": (TEACHER_JOINT_VEL, TEACHER_LAST_ACTION),
+    "last_action": (TEACHER_LAST_ACTION, TEACHER_GOAL),
+    "goal_bodies": (TEACHER_GOAL, TEACHER_GOAL_JOINT_POS),
+    "goal_joints": (TEACHER_GOAL_JOINT_POS, TEACHER_SIZE),
 }
 
 
@@ -221,7 +250,8 @@ def test_teacher_goal_reads_frame_one(scene):
     np.testing.assert_array_equal(scene.teacher().numpy(), before)
     scene.np["ref_body_pos"][:, 1] += 1.0
     scene.reference.ref_body_pos_w.assign(_f32(scene.np["ref_body_pos"]))
-    assert not np.allclose(scene.teacher().numpy()[:, 520:1240], before[:, 520:1240])
+    goal = slice(TEACHER_GOAL, TEACHER_GOAL_JOINT_POS)
+    assert not np.allclose(scene.teacher().numpy()[:, goal], before[:, goal])
 
 
 def test_teacher_writes_only_masked_envs(scene):
@@ -252,8 +282,8 @@ def test_critic_rejects_a_wrong_size(scene):
     teacher = scene.teacher()
     obs = wp.zeros((ENV_COUNT, LAYOUT.critic_size - 1), dtype=float, device=scene.device)
     with pytest.raises(ValueError):
-        critic_observations(scene.mask(), teacher, scene.robot, scene.feet_force, scene.wp_privileged,
-                            scene.wp_time_left, obs)
+        critic_observations(dataclasses.replace(scene.data, teacher=teacher, critic=obs), scene.robot, scene.reference,
+                            scene.mask())
 
 
 def test_zero_invalid_rows(scene):
@@ -341,11 +371,13 @@ def test_noise_differs_per_entry_and_step_and_repeats_per_key(scene):
     """Draw fresh noise for every entry and every step; the same (seed, env, step) key gives the same values."""
     first = _noisy_push(scene, step=3)
     offset = first[:, 0] - _proprio_oracle(scene)
-    assert len(np.unique(np.round(offset[:, :23], 7))) > 23  # not one offset shared by the entries
+    joint_pos = slice(*PROPRIO_GROUPS[0])
+    assert len(np.unique(np.round(offset[:, joint_pos], 7))) > 23  # not one offset shared by the entries
     for slot in range(1, HISTORY_LENGTH):  # a reset env's slots hold one and the same noisy step
         np.testing.assert_array_equal(first[:, slot], first[:, 0])
     np.testing.assert_array_equal(_noisy_push(scene, step=3), first)
-    assert not np.allclose(_noisy_push(scene, step=4)[:, 0, :52], first[:, 0, :52])
+    noisy = slice(0, PROPRIO_LAST_ACTION)  # the action group has no noise
+    assert not np.allclose(_noisy_push(scene, step=4)[:, 0, noisy], first[:, 0, noisy])
 
 
 @wp.kernel
@@ -359,7 +391,7 @@ def _noise_stream(seed: int, step: int, purpose: int, draws_out: wp.array2d[floa
 def test_noise_takes_the_env_stream_in_entry_order(scene, device):
     """The noisy entries take the draws of the env's (seed, env, step) stream in entry order, zero-width groups
     drawing none: entry k's offset is s·(2u − 1) with u the stream's draw number (noisy entries before k)."""
-    draws = wp.zeros((ENV_COUNT, PROPRIO_COUNT), dtype=float, device=device)
+    draws = wp.zeros((ENV_COUNT, PROPRIO_SIZE), dtype=float, device=device)
     wp.launch(_noise_stream, dim=ENV_COUNT, inputs=[SEED, 3, _NOISE_PURPOSE], outputs=[draws], device=device)
     scale = np.concatenate([np.full(stop - start, width) for (start, stop), width in zip(PROPRIO_GROUPS, NOISE_SCALE)])
     number = np.cumsum(scale > 0.0) - 1
@@ -380,11 +412,12 @@ def test_student_history_is_oldest_first(scene):
         scene.last_action.assign(_f32(scene.np["last_action"]))
         scene.push(history, head, np.full(ENV_COUNT, k == 0))
     obs = scene.student(history, head).numpy()
-    block = obs[:, :HISTORY_LENGTH * PROPRIO_COUNT].reshape(ENV_COUNT, HISTORY_LENGTH, PROPRIO_COUNT)
+    block = obs[:, :LAYOUT.student_future].reshape(ENV_COUNT, HISTORY_LENGTH, PROPRIO_SIZE)
     steps = np.arange(pushes - HISTORY_LENGTH, pushes)
     want = 100.0 * steps[:, None] + np.arange(ACTUATED_COUNT)
-    np.testing.assert_allclose(block[:, :, 52:], np.broadcast_to(want, block[:, :, 52:].shape), atol=TOLERANCE)
-    np.testing.assert_allclose(block[:, -1, :52], _proprio_oracle(scene)[:, :52], atol=TOLERANCE, rtol=0)
+    action, other = slice(PROPRIO_LAST_ACTION, None), slice(0, PROPRIO_LAST_ACTION)
+    np.testing.assert_allclose(block[:, :, action], np.broadcast_to(want, block[:, :, action].shape), atol=TOLERANCE)
+    np.testing.assert_allclose(block[:, -1, other], _proprio_oracle(scene)[:, other], atol=TOLERANCE, rtol=0)
 
 
 def test_student_future_frames_match_oracle(scene):
@@ -393,8 +426,7 @@ def test_student_future_frames_match_oracle(scene):
     scene.push(history, head, np.ones(ENV_COUNT, bool))
     obs = scene.student(history, head).numpy()
     assert obs.shape == (ENV_COUNT, LAYOUT.student_size)
-    np.testing.assert_allclose(obs[:, HISTORY_LENGTH * PROPRIO_COUNT:], _future_oracle(scene), atol=TOLERANCE,
-                               rtol=0)
+    np.testing.assert_allclose(obs[:, LAYOUT.student_future:], _future_oracle(scene), atol=TOLERANCE, rtol=0)
 
 
 @wp.func
@@ -425,26 +457,26 @@ def _student_rows(
         return
     frame = slot - length + 1
     body_count = ref_body_pos_in.shape[2]
-    o = length * proprio + (frame - 1) * (13 + 3 * body_count)
+    o = length * proprio + (frame - 1) * FUTURE_FRAME_SIZE
     q_root_inv = wp.quat_inverse(body_quat_in[env, 0])
     p_ref_root = ref_body_pos_in[env, frame, 0]
     q_ref_root = ref_body_quat_in[env, frame, 0]
     obs_out[env, o] = p_ref_root[2]
     q = q_root_inv * q_ref_root
-    _put3_row(obs_out, env, o + 1, wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0)))
-    _put3_row(obs_out, env, o + 4, wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0)))
-    _put3_row(obs_out, env, o + 7, wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0]))
-    _put3_row(obs_out, env, o + 10, wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0]))
+    _put3_row(obs_out, env, o + FUTURE_ROOT_ROT, wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0)))
+    _put3_row(obs_out, env, o + FUTURE_ROOT_ROT + 3, wp.quat_rotate(q, wp.vec3(0.0, 1.0, 0.0)))
+    _put3_row(obs_out, env, o + FUTURE_ROOT_LIN_VEL, wp.quat_rotate(q_root_inv, ref_body_lin_vel_in[env, frame, 0]))
+    _put3_row(obs_out, env, o + FUTURE_ROOT_ANG_VEL, wp.quat_rotate(q_root_inv, ref_body_ang_vel_in[env, frame, 0]))
     q_ref_root_inv = wp.quat_inverse(q_ref_root)
     for b in range(body_count):
         rel = ref_body_pos_in[env, frame, b] - p_ref_root
-        _put3_row(obs_out, env, o + 13 + 3 * b, wp.quat_rotate(q_ref_root_inv, rel))
+        _put3_row(obs_out, env, o + FUTURE_BODY_POS + 3 * b, wp.quat_rotate(q_ref_root_inv, rel))
 
 
 def test_student_equals_the_row_per_thread_formulation_bitwise(scene, device):
     """Random history ring and heads: every entry equals the one-thread-per-block version's, bit for bit."""
     rng = np.random.default_rng(12)
-    history = wp.array(_f32(rng.normal(size=(ENV_COUNT, HISTORY_LENGTH, PROPRIO_COUNT))), device=device)
+    history = wp.array(_f32(rng.normal(size=(ENV_COUNT, HISTORY_LENGTH, PROPRIO_SIZE))), device=device)
     head = wp.array(rng.integers(0, HISTORY_LENGTH, ENV_COUNT).astype(np.int32), device=device)
     obs = scene.student(history, head).numpy()
     rows = wp.full((ENV_COUNT, LAYOUT.student_size), np.nan, dtype=float, device=device)
@@ -459,7 +491,8 @@ def test_student_rejects_a_wrong_size(scene):
     history, head = scene.history()
     obs = wp.zeros((ENV_COUNT, LAYOUT.student_size - 1), dtype=float, device=scene.device)
     with pytest.raises(ValueError, match="student obs"):
-        student_observations(history, head, scene.robot, scene.reference, obs)
+        student_observations(dataclasses.replace(scene.data, history=history, history_head=head, student=obs),
+                             scene.robot, scene.reference)
 
 
 # Invariance --------------------------------------------------------------------------------------------------------
@@ -470,9 +503,10 @@ def turned(scene, device) -> _Scene:
     rng = np.random.default_rng(6)
     other = _Scene(rotate_scene_about_z(scene.np, rng.uniform(-np.pi, np.pi), tuple(rng.uniform(-3.0, 3.0, 2))),
                    device, np.random.default_rng(0))
-    for name in ("default_pos", "actuated_index", "wp_default_pos", "wp_actuated_index", "privileged",
-                 "wp_privileged", "time_left", "wp_time_left"):
+    for name in ("default_pos", "actuated_index", "model", "privileged", "time_left"):
         setattr(other, name, getattr(scene, name))
+    other.data.privileged.assign(_f32(scene.privileged))
+    other.reference.ref_time_left.assign(_f32(scene.time_left))
     return other
 
 

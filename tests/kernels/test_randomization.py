@@ -14,20 +14,33 @@ import pytest
 import warp as wp
 
 from oracle import BODY_COUNT
+from structs import tracking_data
 from unitracker import robot
 from unitracker.env.config import RandomizationConfig
-from unitracker.kernels.randomization import PRIVILEGED_COUNT, advance_draws, draw_asset, draw_dynamics, perturb
+from unitracker.kernels.layout import (
+    PRIVILEGED_ACTION_DELAY,
+    PRIVILEGED_COM_OFFSET,
+    PRIVILEGED_FRICTION,
+    PRIVILEGED_KD_SCALE,
+    PRIVILEGED_KP_SCALE,
+    PRIVILEGED_MASS_SCALE,
+    PRIVILEGED_SIZE,
+    ROOT_DOF_COUNT,
+    ROOT_LIN_VEL,
+)
+from unitracker.kernels.randomization import NominalModel, advance_draws, draw_asset, draw_dynamics, perturb
 
 TOLERANCE = 1e-5
 INVERSE_TOLERANCE = 1e-4  # float32 inverse of inertias with condition numbers up to ~100
 ENV_COUNT = 16
 DOF_COUNT = 29
-HINGE_COUNT = 23
 SHAPE_COUNT = 3
 MAX_DELAY = 2
 SENTINEL = 7.0
 GROUND_MU = 0.123
 TORSO = robot.BODY_NAMES.index("torso_link")
+DYNAMICS_PRIVILEGED = [PRIVILEGED_KP_SCALE, PRIVILEGED_KD_SCALE, PRIVILEGED_ACTION_DELAY]
+HORIZONTAL = slice(ROOT_LIN_VEL, ROOT_LIN_VEL + 2)  # root linear velocity x, y in joint_qd
 CONFIG = RandomizationConfig(seed=5, asset=True, dynamics=True, delay=True)
 # Ranges away from 1 and 0: a draw applied to the previous draw instead of the nominal value leaves them.
 NARROW = dataclasses.replace(CONFIG, mass_scale_range=(1.5, 1.6), com_offset_range=(0.1, 0.2),
@@ -60,8 +73,8 @@ class _Bench:
     def __init__(self, nominal: dict, env_count: int, device):
         self.env_count = env_count
         self.nominal_np = {k: v[:env_count] for k, v in nominal.items()}
-        self.nominal = {k: wp.array(_f32(v), dtype=_DTYPE.get(k, float), device=device)
-                        for k, v in self.nominal_np.items()}
+        self.nominal = NominalModel(shape_count=SHAPE_COUNT, **{
+            k: wp.array(_f32(v), dtype=_DTYPE.get(k, float), device=device) for k, v in self.nominal_np.items()})
         flat = {k: _f32(v.reshape((env_count * v.shape[1],) + v.shape[2:])) for k, v in self.nominal_np.items()}
         mu = np.full(env_count * SHAPE_COUNT + 1, GROUND_MU, dtype=np.float32)
         starts = np.append(np.arange(env_count + 1) * SHAPE_COUNT, env_count * SHAPE_COUNT + 1).astype(np.int32)
@@ -78,11 +91,12 @@ class _Bench:
             joint_target_kd=wp.array(flat["joint_target_kd"], device=device),
             joint_effort_limit=wp.array(flat["joint_effort_limit"], device=device),
         )
-        self.draw_count = wp.zeros(env_count, dtype=wp.int32, device=device)
-        self.privileged = wp.full((env_count, PRIVILEGED_COUNT), SENTINEL, dtype=float, device=device)
-        self.mass_scale = wp.ones((env_count, BODY_COUNT), dtype=float, device=device)
-        self.action_delay = wp.full(env_count, 9, dtype=wp.int32, device=device)
-        self.gain_scale = wp.ones((env_count, HINGE_COUNT, 2), dtype=float, device=device)
+        self.data = tracking_data(env_count, device, max_delay=MAX_DELAY,
+                                  privileged=np.full((env_count, PRIVILEGED_SIZE), SENTINEL),
+                                  action_delay=np.full(env_count, 9))
+        d = self.data
+        self.draw_count, self.privileged, self.mass_scale = d.draw_count, d.privileged, d.mass_scale
+        self.action_delay, self.gain_scale = d.action_delay, d.gain_scale
         self.device = device
 
     def mask(self, values=None) -> wp.array:
@@ -92,13 +106,11 @@ class _Bench:
     def draw_asset(self, config=CONFIG, mask=None) -> None:
         """Draw the asset properties and count the draw, as one asset-only TrackingEnv.apply_randomization does."""
         mask = self.mask(mask)
-        draw_asset(config, TORSO, SHAPE_COUNT, self.nominal, self.model, mask, self.draw_count, self.privileged,
-                   self.mass_scale)
+        draw_asset(config, self.nominal, self.model, self.data, mask)
         advance_draws(mask, self.draw_count)
 
     def draw_dynamics(self, config=CONFIG, mask=None) -> None:
-        draw_dynamics(config, MAX_DELAY, self.nominal, self.model, self.mask(mask), self.draw_count,
-                      self.action_delay, self.privileged, self.gain_scale)
+        draw_dynamics(config, self.nominal, self.model, self.data, self.mask(mask))
 
     def snapshot(self) -> dict:
         """Copies of every array the draws write, per env where the field is per env (CPU ``numpy()`` is a view)."""
@@ -130,7 +142,7 @@ def _in_range(x, bounds) -> bool:
 
 def _scales(s: dict, nominal: dict) -> dict:
     """Drawn multipliers and offsets recovered from the model fields against the nominal values."""
-    hinge = slice(6, None)
+    hinge = slice(ROOT_DOF_COUNT, None)
     return {
         "mass": s["body_mass"] / nominal["body_mass"],
         "com": s["body_com"][:, TORSO] - nominal["body_com"][:, TORSO],
@@ -163,10 +175,10 @@ def test_asset_draws_in_range_and_consistent(bench):
     others = np.arange(BODY_COUNT) != TORSO
     np.testing.assert_allclose(s["body_com"][:, others], n["body_com"][:, others], atol=TOLERANCE, rtol=0)
     p = s["privileged"]
-    np.testing.assert_allclose(p[:, 0], mu[:, 0], rtol=TOLERANCE)
-    np.testing.assert_allclose(p[:, 1], c["mass"].mean(-1), rtol=TOLERANCE)
-    np.testing.assert_allclose(p[:, 2:5], c["com"], atol=TOLERANCE)
-    np.testing.assert_array_equal(p[:, 5:], SENTINEL)  # the dynamics' part is not the asset draw's
+    np.testing.assert_allclose(p[:, PRIVILEGED_FRICTION], mu[:, 0], rtol=TOLERANCE)
+    np.testing.assert_allclose(p[:, PRIVILEGED_MASS_SCALE], c["mass"].mean(-1), rtol=TOLERANCE)
+    np.testing.assert_allclose(p[:, PRIVILEGED_COM_OFFSET:PRIVILEGED_COM_OFFSET + 3], c["com"], atol=TOLERANCE)
+    np.testing.assert_array_equal(p[:, DYNAMICS_PRIVILEGED], SENTINEL)  # the dynamics' part is not the asset draw's
     np.testing.assert_array_equal(s["draw_count"], 1)
 
 
@@ -189,14 +201,15 @@ def test_dynamics_draws_in_range_and_consistent(bench):
     assert _in_range(c["kp"], CONFIG.gain_scale_range) and _in_range(c["kd"], CONFIG.gain_scale_range)
     assert _in_range(c["effort"], CONFIG.effort_scale_range)
     for name in ("joint_target_ke", "joint_target_kd", "joint_effort_limit"):
-        np.testing.assert_array_equal(s[name][:, :6], before[name][:, :6])  # root DoFs untouched
+        root = slice(0, ROOT_DOF_COUNT)
+        np.testing.assert_array_equal(s[name][:, root], before[name][:, root])  # root DoFs untouched
     np.testing.assert_allclose(s["gain_scale"][..., 0], c["kp"], rtol=TOLERANCE)
     np.testing.assert_allclose(s["gain_scale"][..., 1], c["kd"], rtol=TOLERANCE)
     assert np.all((s["action_delay"] >= 0) & (s["action_delay"] <= MAX_DELAY))
     p = s["privileged"]
-    np.testing.assert_allclose(p[:, 5], c["kp"].mean(-1), rtol=TOLERANCE)
-    np.testing.assert_allclose(p[:, 6], c["kd"].mean(-1), rtol=TOLERANCE)
-    np.testing.assert_array_equal(p[:, 7], s["action_delay"].astype(np.float32))
+    np.testing.assert_allclose(p[:, PRIVILEGED_KP_SCALE], c["kp"].mean(-1), rtol=TOLERANCE)
+    np.testing.assert_allclose(p[:, PRIVILEGED_KD_SCALE], c["kd"].mean(-1), rtol=TOLERANCE)
+    np.testing.assert_array_equal(p[:, PRIVILEGED_ACTION_DELAY], s["action_delay"].astype(np.float32))
     np.testing.assert_array_equal(s["draw_count"], 0)  # read, not advanced
 
 
@@ -206,10 +219,10 @@ def test_dynamics_off_restores_nominal(bench):
     bench.draw_dynamics(dataclasses.replace(CONFIG, dynamics=False, delay=False))
     s, n = bench.snapshot(), bench.nominal_np
     for name in ("joint_target_ke", "joint_target_kd", "joint_effort_limit"):
-        np.testing.assert_allclose(s[name][:, 6:], n[name][:, 6:], rtol=TOLERANCE)
+        np.testing.assert_allclose(s[name][:, ROOT_DOF_COUNT:], n[name][:, ROOT_DOF_COUNT:], rtol=TOLERANCE)
     np.testing.assert_array_equal(s["gain_scale"], 1.0)
     np.testing.assert_array_equal(s["action_delay"], 0)
-    np.testing.assert_array_equal(s["privileged"][:, 5:], np.tile([1.0, 1.0, 0.0], (ENV_COUNT, 1)))
+    np.testing.assert_array_equal(s["privileged"][:, DYNAMICS_PRIVILEGED], np.tile([1.0, 1.0, 0.0], (ENV_COUNT, 1)))
 
 
 def test_dynamics_redraw_repeats_unless_the_counter_advances(bench):
@@ -294,21 +307,20 @@ def test_draws_do_not_depend_on_the_env_count(nominal, device):
 
 
 def _perturb(config, env_count: int, step: int, episode_step, device) -> tuple[np.ndarray, np.ndarray]:
-    joint_f = wp.full((env_count, DOF_COUNT), SENTINEL, dtype=float, device=device)
-    joint_qd = wp.zeros((env_count, DOF_COUNT), dtype=float, device=device)
-    perturb(config, wp.array([step], dtype=wp.int32, device=device),
-            wp.array(np.broadcast_to(episode_step, env_count).astype(np.int32), device=device), joint_f, joint_qd)
-    return joint_f.numpy(), joint_qd.numpy()
+    data = tracking_data(env_count, device, joint_f=np.full((env_count, DOF_COUNT), SENTINEL),
+                         step_count=np.array([step]), episode_step=np.broadcast_to(episode_step, env_count))
+    perturb(config, data)
+    return data.joint_f.numpy(), data.joint_qd.numpy()
 
 
 def test_torque_noise_on_hinges_with_the_configured_spread(device):
     """Write Gaussian torque noise of the configured std to the 23 hinge DoFs only, fresh each step."""
     f, _ = _perturb(CONFIG, ENV_COUNT, 10, 1, device)
-    np.testing.assert_array_equal(f[:, :6], SENTINEL)
-    noise = f[:, 6:]
+    np.testing.assert_array_equal(f[:, :ROOT_DOF_COUNT], SENTINEL)
+    noise = f[:, ROOT_DOF_COUNT:]
     assert abs(noise.std() / CONFIG.torque_noise_std - 1.0) < 0.2
     assert abs(noise.mean()) < 0.2 * CONFIG.torque_noise_std
-    assert not np.allclose(_perturb(CONFIG, ENV_COUNT, 11, 1, device)[0][:, 6:], noise)
+    assert not np.allclose(_perturb(CONFIG, ENV_COUNT, 11, 1, device)[0][:, ROOT_DOF_COUNT:], noise)
     small, _ = _perturb(CONFIG, 4, 10, 1, device)
     np.testing.assert_array_equal(small, f[:4])  # independent of the env count
 
@@ -320,9 +332,9 @@ def test_pushes_are_periodic_bounded_and_horizontal(device):
     pushed = np.zeros((2 * interval, ENV_COUNT), bool)
     for s in range(2 * interval):
         _, qd = _perturb(config, ENV_COUNT, 100 + s, s, device)
-        np.testing.assert_array_equal(qd[:, 2:], 0.0)
-        assert np.all(np.abs(qd[:, :2]) <= config.push_velocity + TOLERANCE)
-        pushed[s] = np.any(qd[:, :2] != 0.0, axis=1)
+        np.testing.assert_array_equal(qd[:, HORIZONTAL.stop:], 0.0)
+        assert np.all(np.abs(qd[:, HORIZONTAL]) <= config.push_velocity + TOLERANCE)
+        pushed[s] = np.any(qd[:, HORIZONTAL] != 0.0, axis=1)
     np.testing.assert_array_equal(pushed.sum(axis=0), 2)
     first = pushed.argmax(axis=0)
     np.testing.assert_array_equal(pushed[first + interval, np.arange(ENV_COUNT)], True)

@@ -8,6 +8,8 @@ import numpy as np
 import warp as wp
 
 from oracle import BODY_COUNT, quat_rotate, random_scene
+from structs import tracking_data, tracking_model
+from unitracker.kernels.layout import ROOT_COORD_COUNT, ROOT_DOF_COUNT
 from unitracker.kernels.reference import ReferenceBuffers, ReferenceConfig
 from unitracker.kernels.reset import advance_episode, clear_env_buffers, reference_joint_state
 from unitracker.kernels.state import RobotState, update_robot_state
@@ -34,12 +36,12 @@ def _reset_state(device, rng: np.random.Generator):
     reference.ref_joint_vel.assign(_f32(scene["ref_joint_vel"]))
     com_b = rng.normal(scale=0.1, size=(ENV_COUNT, BODY_COUNT, 3))
     actuated_index = np.sort(rng.choice(29, 23, replace=False))
-    joint_q = wp.full((ENV_COUNT, COORD_COUNT), SENTINEL, dtype=float, device=device)
-    joint_qd = wp.full((ENV_COUNT, DOF_COUNT), SENTINEL, dtype=float, device=device)
-    reference_joint_state(wp.array(_f32(com_b), dtype=wp.vec3, device=device),
-                          wp.array(actuated_index.astype(np.int32), device=device), HEIGHT_OFFSET,
-                          wp.array(MASK, dtype=wp.bool, device=device), reference, joint_q, joint_qd)
-    return scene, com_b, actuated_index, joint_q.numpy(), joint_qd.numpy()
+    model = tracking_model(ENV_COUNT, device, body_com=com_b, actuated_index=actuated_index,
+                           height_offset=HEIGHT_OFFSET)
+    data = tracking_data(ENV_COUNT, device, reset_joint_q=np.full((ENV_COUNT, COORD_COUNT), SENTINEL),
+                         reset_joint_qd=np.full((ENV_COUNT, DOF_COUNT), SENTINEL))
+    reference_joint_state(model, data, reference, wp.array(MASK, dtype=wp.bool, device=device))
+    return scene, com_b, actuated_index, data.reset_joint_q.numpy(), data.reset_joint_qd.numpy()
 
 
 def test_reference_joint_state_matches_oracle(device):
@@ -67,9 +69,9 @@ def test_reset_root_velocity_round_trips_through_robot_state(device):
     env = np.flatnonzero(MASK)
     body_q = np.zeros((len(env), BODY_COUNT, 7))
     body_q[..., 6] = 1.0
-    body_q[:, 0] = joint_q[env, :7]
+    body_q[:, 0] = joint_q[env, :ROOT_COORD_COUNT]
     body_qd = np.zeros((len(env), BODY_COUNT, 6))
-    body_qd[:, 0] = joint_qd[env, :6]
+    body_qd[:, 0] = joint_qd[env, :ROOT_DOF_COUNT]
     model = types.SimpleNamespace(device=wp.get_device(device),
                                   body_com=wp.array(_f32(com_b[env].reshape(-1, 3)), dtype=wp.vec3, device=device))
     state = types.SimpleNamespace(
@@ -78,7 +80,7 @@ def test_reset_root_velocity_round_trips_through_robot_state(device):
         joint_q=wp.array(_f32(joint_q[env].ravel()), device=device),
         joint_qd=wp.array(_f32(joint_qd[env].ravel()), device=device))
     out = RobotState(len(env), BODY_COUNT, device)
-    update_robot_state(model, state, len(env), BODY_COUNT, out)
+    update_robot_state(model, state, out)
     np.testing.assert_allclose(out.body_lin_vel_w.numpy()[:, 0], scene["ref_body_lin_vel"][env, 0, 0],
                                atol=TOLERANCE, rtol=0)
 
@@ -86,11 +88,13 @@ def test_reset_root_velocity_round_trips_through_robot_state(device):
 def test_clear_env_buffers_only_masked_envs(device):
     """Zero last action, delay line and step count of reset envs and mark them for randomisation; others keep."""
     joint_count, line_length = 23, 3
-    last_action = wp.full((ENV_COUNT, joint_count), SENTINEL, dtype=float, device=device)
-    action_line = wp.full((ENV_COUNT, line_length, joint_count), SENTINEL, dtype=float, device=device)
-    episode_step = wp.full(ENV_COUNT, 17, dtype=wp.int32, device=device)
-    pending = wp.zeros(ENV_COUNT, dtype=wp.bool, device=device)
-    clear_env_buffers(wp.array(MASK, dtype=wp.bool, device=device), last_action, action_line, episode_step, pending)
+    data = tracking_data(ENV_COUNT, device, max_delay=line_length - 1,
+                         last_action=np.full((ENV_COUNT, joint_count), SENTINEL),
+                         action_line=np.full((ENV_COUNT, line_length, joint_count), SENTINEL),
+                         episode_step=np.full(ENV_COUNT, 17), pending_randomization=np.zeros(ENV_COUNT, bool))
+    clear_env_buffers(data, wp.array(MASK, dtype=wp.bool, device=device))
+    last_action, action_line = data.last_action, data.action_line
+    episode_step, pending = data.episode_step, data.pending_randomization
     np.testing.assert_array_equal(last_action.numpy()[MASK], 0.0)
     np.testing.assert_array_equal(action_line.numpy()[MASK], 0.0)
     np.testing.assert_array_equal(episode_step.numpy(), np.where(MASK, 0, 17))
@@ -102,9 +106,8 @@ def test_clear_env_buffers_only_masked_envs(device):
 def test_advance_episode_counts_each_env_and_the_step_once(device):
     """Add one to every env's episode step and one (not E) to the global step count."""
     start = np.array([0, 5, 499, 3, 0, 12], dtype=np.int32)
-    episode_step = wp.array(start, dtype=wp.int32, device=device)
-    step_count = wp.array([41], dtype=wp.int32, device=device)
+    data = tracking_data(ENV_COUNT, device, episode_step=start, step_count=np.array([41]))
     for _ in range(3):
-        advance_episode(episode_step, step_count)
-    np.testing.assert_array_equal(episode_step.numpy(), start + 3)
-    np.testing.assert_array_equal(step_count.numpy(), [44])
+        advance_episode(data)
+    np.testing.assert_array_equal(data.episode_step.numpy(), start + 3)
+    np.testing.assert_array_equal(data.step_count.numpy(), [44])

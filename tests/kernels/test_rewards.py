@@ -6,17 +6,24 @@ tracking kernel ``exp(-mse / σ²)`` lies well inside (0, 1) and a wrong error m
 
 from __future__ import annotations
 
-import types
-
 import numpy as np
 import pytest
-import warp as wp
 
 from oracle import ACTUATED_COUNT, BODY_COUNT, quat_angle_between, quat_multiply, random_scene, small_rotation
+from structs import tracking_data, tracking_model
 from unitracker import robot
 from unitracker.env.config import RewardConfig
+from unitracker.kernels.layout import (
+    CURRICULUM_TERMS,
+    REWARD_TERM_NAMES,
+    ROOT_COORD_COUNT,
+    ROOT_DOF_COUNT,
+    TRACKING_TERMS,
+    reward_sigmas,
+    reward_weights,
+)
 from unitracker.kernels.reference import ReferenceBuffers, ReferenceConfig
-from unitracker.kernels.rewards import REWARD_TERM_NAMES, reward_sigmas, reward_weights, update_rewards
+from unitracker.kernels.rewards import update_rewards
 from unitracker.kernels.state import RobotState
 from unitracker.kernels.terminations import DoneReason
 
@@ -29,8 +36,8 @@ DONE_REASONS = (R.NONE, R.FALL, R.TRACKING, R.END_OF_CLIP, R.TIME_LIMIT, R.NONFI
                 R.FALL | R.TIME_LIMIT, R.TRACKING | R.OVERFLOW, R.NONE)
 ENV_COUNT = len(DONE_REASONS)
 FOOT_FORCE_Z = ((-3.0, 0.5), (1.0, 1.01), (50.0, 200.0), (0.0, 0.0), (2.0, -1.0))  # 1.0 is not above the threshold
-TRACKING_TERMS = REWARD_TERM_NAMES[:7]
-CURRICULUM_TERMS = ("action_rate", "torque", "slippage")
+HINGE_Q = slice(ROOT_COORD_COUNT, None)
+HINGE_QD = slice(ROOT_DOF_COUNT, None)
 
 
 def _f32(x):
@@ -50,10 +57,10 @@ def _inputs(rng: np.random.Generator) -> dict:
     s["actuated_index"] = np.sort(rng.choice(29, ACTUATED_COUNT, replace=False))
     s["ref_joint_pos"][:, 0] = rng.normal(scale=5.0, size=(e, 29))  # unmapped joints far off: the map matters
     s["ref_joint_vel"][:, 0] = rng.normal(scale=20.0, size=(e, 29))
-    s["ref_joint_pos"][:, 0, s["actuated_index"]] = s["joint_q"][:, 7:] + rng.normal(scale=0.3, size=(e, 23))
-    s["ref_joint_vel"][:, 0, s["actuated_index"]] = s["joint_qd"][:, 6:] + rng.normal(scale=2.0, size=(e, 23))
+    s["ref_joint_pos"][:, 0, s["actuated_index"]] = s["joint_q"][:, HINGE_Q] + rng.normal(scale=0.3, size=(e, 23))
+    s["ref_joint_vel"][:, 0, s["actuated_index"]] = s["joint_qd"][:, HINGE_QD] + rng.normal(scale=2.0, size=(e, 23))
     s["joint_target_q"] = rng.normal(size=(e, 30))
-    s["joint_target_q"][:, 7:] = s["joint_q"][:, 7:] + rng.normal(scale=0.5, size=(e, 23))
+    s["joint_target_q"][:, HINGE_Q] = s["joint_q"][:, HINGE_Q] + rng.normal(scale=0.5, size=(e, 23))
     s["ke"] = rng.uniform(20.0, 100.0, size=(e, DOF_COUNT))
     s["kd"] = rng.uniform(1.0, 5.0, size=(e, DOF_COUNT))
     s["effort"] = rng.uniform(10.0, 60.0, size=(e, DOF_COUNT))
@@ -75,27 +82,23 @@ def _run(s: dict, device, curriculum: float = CURRICULUM) -> tuple[np.ndarray, n
         getattr(reference, f"ref_{name}_w").assign(_f32(s[f"ref_{name}"]))
     reference.ref_joint_pos.assign(_f32(s["ref_joint_pos"]))
     reference.ref_joint_vel.assign(_f32(s["ref_joint_vel"]))
-    model = types.SimpleNamespace(**{name: wp.array(_f32(s[key]).ravel(), device=device) for name, key in (
-        ("joint_target_ke", "ke"), ("joint_target_kd", "kd"), ("joint_effort_limit", "effort"))})
-
-    def arr(x, dtype=float):
-        return wp.array(x if dtype is not float else _f32(x), dtype=dtype, device=device)
-
     config = RewardConfig()
-    terms = wp.zeros((e, len(REWARD_TERM_NAMES)), dtype=float, device=device)
-    reward = wp.zeros(e, dtype=float, device=device)
-    update_rewards(arr(reward_weights(config)), arr(reward_sigmas(config)), arr([curriculum]),
-                   arr(s["keypoint_index"].astype(np.int32), wp.int32), arr(s["feet_index"].astype(np.int32), wp.int32),
-                   arr(s["actuated_index"].astype(np.int32), wp.int32), CONTACT_THRESHOLD, model, state,
-                   arr(s["joint_q"]), arr(s["joint_qd"]), arr(s["joint_target_q"]), arr(s["feet_force"], wp.vec3),
-                   arr(s["action"]), arr(s["last_action"]), arr(s["done_reason"], wp.int32), reference, terms, reward)
-    return terms.numpy(), reward.numpy()
+    model = tracking_model(
+        e, device, reward_weight=np.array(reward_weights(config)), reward_sigma=np.array(reward_sigmas(config)),
+        curriculum=np.array([curriculum]), keypoint_index=s["keypoint_index"], feet_index=s["feet_index"],
+        actuated_index=s["actuated_index"], contact_threshold=CONTACT_THRESHOLD, joint_target_ke=s["ke"],
+        joint_target_kd=s["kd"], joint_effort_limit=s["effort"])
+    data = tracking_data(
+        e, device, joint_q=s["joint_q"], joint_qd=s["joint_qd"], joint_target_q=s["joint_target_q"],
+        feet_force=s["feet_force"], clipped_action=s["action"], last_action=s["last_action"],
+        done_reason=s["done_reason"])
+    update_rewards(model, data, state, reference)
+    return data.reward_terms.numpy(), data.reward.numpy()
 
 
 def _unclamped_torque(s: dict) -> np.ndarray:
-    hinge = slice(6, None)
-    error = s["joint_target_q"][:, 7:] - s["joint_q"][:, 7:]
-    return s["ke"][:, hinge] * error - s["kd"][:, hinge] * s["joint_qd"][:, 6:]
+    error = s["joint_target_q"][:, HINGE_Q] - s["joint_q"][:, HINGE_Q]
+    return s["ke"][:, HINGE_QD] * error - s["kd"][:, HINGE_QD] * s["joint_qd"][:, HINGE_QD]
 
 
 def _oracle(s: dict, curriculum: float = CURRICULUM) -> tuple[np.ndarray, np.ndarray]:
@@ -106,14 +109,14 @@ def _oracle(s: dict, curriculum: float = CURRICULUM) -> tuple[np.ndarray, np.nda
         "keypoint": np.mean(np.sum(body_err[:, s["keypoint_index"]] ** 2, -1), -1),
         "feet": np.mean(np.sum(body_err[:, s["feet_index"]] ** 2, -1), -1),
         "body_rot": np.mean(quat_angle_between(s["body_quat"], s["ref_body_quat"][:, 0]) ** 2, -1),
-        "joint_pos": np.mean((s["ref_joint_pos"][:, 0, s["actuated_index"]] - s["joint_q"][:, 7:]) ** 2, -1),
-        "joint_vel": np.mean((s["ref_joint_vel"][:, 0, s["actuated_index"]] - s["joint_qd"][:, 6:]) ** 2, -1),
+        "joint_pos": np.mean((s["ref_joint_pos"][:, 0, s["actuated_index"]] - s["joint_q"][:, HINGE_Q]) ** 2, -1),
+        "joint_vel": np.mean((s["ref_joint_vel"][:, 0, s["actuated_index"]] - s["joint_qd"][:, HINGE_QD]) ** 2, -1),
         "body_lin_vel": np.mean(np.sum((s["ref_body_lin_vel"][:, 0] - s["body_lin_vel"]) ** 2, -1), -1),
         "body_ang_vel": np.mean(np.sum((s["ref_body_ang_vel"][:, 0] - s["body_ang_vel"]) ** 2, -1), -1),
     }
     value = {name: np.exp(-mse[name] / getattr(config, f"{name}_sigma") ** 2) for name in TRACKING_TERMS}
     value["action_rate"] = curriculum * np.sum((s["action"] - s["last_action"]) ** 2, -1)
-    limit = s["effort"][:, 6:]
+    limit = s["effort"][:, HINGE_QD]
     value["torque"] = curriculum * np.sum(np.clip(_unclamped_torque(s), -limit, limit) ** 2, -1)
     feet_speed = np.linalg.norm(s["body_lin_vel"][:, s["feet_index"], :2], axis=-1)
     value["slippage"] = curriculum * np.sum(feet_speed * (s["feet_force"][:, :, 2] > CONTACT_THRESHOLD), -1)
@@ -134,9 +137,9 @@ def test_inputs_exercise_every_term(inputs):
     terms, _ = _oracle(inputs)
     valid = (inputs["done_reason"] & int(R.NONFINITE | R.OVERFLOW)) == 0
     weights = np.array(reward_weights(RewardConfig()))
-    tracking = terms[valid, :7] / weights[:7]
+    tracking = terms[valid, :len(TRACKING_TERMS)] / weights[:len(TRACKING_TERMS)]
     assert np.all((tracking > 0.05) & (tracking < 0.95)), tracking
-    over = np.abs(_unclamped_torque(inputs)) > inputs["effort"][:, 6:]
+    over = np.abs(_unclamped_torque(inputs)) > inputs["effort"][:, HINGE_QD]
     assert over.any() and not over.all()
     contact = inputs["feet_force"][:, :, 2] > CONTACT_THRESHOLD
     assert contact.any() and not contact.all()
@@ -209,3 +212,5 @@ def test_weights_follow_the_paper_table_in_term_order():
     config = RewardConfig()
     assert reward_weights(config) == [1.6, 2.1, 0.5, 0.75, 0.5, 0.5, 0.5, -0.5, -1e-6, -1.0, -200.0]
     assert reward_sigmas(config) == [getattr(config, f"{n}_sigma") for n in TRACKING_TERMS]
+    assert TRACKING_TERMS == REWARD_TERM_NAMES[:7]
+    assert CURRICULUM_TERMS == ("action_rate", "torque", "slippage")  # the regularisation terms, not termination

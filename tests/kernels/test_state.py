@@ -42,7 +42,7 @@ def _simulator_state(rng: np.random.Generator, device) -> tuple[types.SimpleName
 
 def _run(model, state, device) -> RobotState:
     out = RobotState(ENV_COUNT, BODY_COUNT, device)
-    update_robot_state(model, state, ENV_COUNT, BODY_COUNT, out)
+    update_robot_state(model, state, out)
     return out
 
 
@@ -94,7 +94,7 @@ def test_finite_flag_recovers(device):
     model, state, _ = _simulator_state(np.random.default_rng(3), device)
     out = RobotState(ENV_COUNT, BODY_COUNT, device)
     out.finite.zero_()
-    update_robot_state(model, state, ENV_COUNT, BODY_COUNT, out)
+    update_robot_state(model, state, out)
     assert out.finite.numpy().all()
 
 
@@ -106,8 +106,7 @@ def test_masked_update_writes_only_masked_envs(device):
     out = RobotState(ENV_COUNT, BODY_COUNT, device)
     out.body_quat_w.zero_()
     out.finite.fill_(False)
-    update_robot_state(model, state, ENV_COUNT, BODY_COUNT, out,
-                       env_mask=wp.array(selected, dtype=wp.bool, device=device))
+    update_robot_state(model, state, out, env_mask=wp.array(selected, dtype=wp.bool, device=device))
     for name in ("body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "finite"):
         got, want = getattr(out, name).numpy(), getattr(full, name).numpy()
         np.testing.assert_array_equal(got[selected], want[selected], err_msg=name)

@@ -9,9 +9,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-import warp as wp
 
 from oracle import BODY_COUNT, quat_from_axis_angle, quat_multiply
+from structs import tracking_data, tracking_model
 from unitracker import robot
 from unitracker.env.config import TerminationConfig
 from unitracker.kernels.reference import ReferenceBuffers, ReferenceConfig
@@ -93,14 +93,14 @@ def _run(data: dict, device, config: TerminationConfig = CONFIG) -> dict:
     ref_pos[:, 1] += 5.0  # frame 1 is the future: never compared
     reference.ref_body_pos_w.assign(ref_pos.astype(np.float32))
     reference.ref_done.assign(data["ref_done"])
-    out = {"distance": wp.zeros(e, dtype=float, device=device), "reason": wp.zeros(e, dtype=wp.int32, device=device)}
-    for name in ("terminated", "truncated", "valid", "reset"):
-        out[name] = wp.zeros(e, dtype=wp.bool, device=device)
-    update_terminations(wp.array(KEYPOINTS.astype(np.int32), device=device), config, state,
-                        wp.array(data["action_finite"], dtype=wp.bool, device=device),
-                        wp.array(data["overflow"], dtype=wp.int32, device=device),
-                        wp.array(data["step"], dtype=wp.int32, device=device), reference, out["distance"],
-                        out["reason"], out["terminated"], out["truncated"], out["valid"], out["reset"])
+    model = tracking_model(e, device, keypoint_index=KEYPOINTS, gravity_xy_limit=config.gravity_xy_limit,
+                           keypoint_distance_limit=config.keypoint_distance_limit,
+                           max_episode_steps=config.max_episode_steps, early_termination=config.early_termination)
+    d = tracking_data(e, device, action_finite=data["action_finite"], overflow=data["overflow"],
+                      episode_step=data["step"], valid=np.zeros(e, bool))
+    update_terminations(model, d, state, reference)
+    out = {"distance": d.keypoint_distance, "reason": d.done_reason, "terminated": d.terminated,
+           "truncated": d.truncated, "valid": d.valid, "reset": d.reset_mask}
     return {name: value.numpy() for name, value in out.items()}
 
 

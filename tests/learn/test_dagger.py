@@ -344,14 +344,13 @@ def make_random_teacher(env) -> PPO:
     noise): the distillation error can go to the noise floor. Its normaliser is fitted on a short zero-action run,
     as a trained teacher's would be.
     """
-    from unitracker.kernels.observations import TEACHER_BODY_COUNT
+    from unitracker.kernels.layout import TEACHER_JOINT_POS
 
     layout = env.obs_layout
     nets = ActorCriticConfig(actor_hidden_dims=(64,), critic_hidden_dims=(16,), actor_output_gain=0.5)
     model = ActorCritic(layout.teacher_size, layout.critic_size, env.joint_count, nets,
                         generator=torch.Generator().manual_seed(11))
-    first = 1 + TEACHER_BODY_COUNT * layout.body_count
-    joint_pos = slice(first, first + layout.joint_count)
+    joint_pos = slice(TEACHER_JOINT_POS, TEACHER_JOINT_POS + layout.joint_count)
     with torch.no_grad():
         weight = model.actor[0].weight
         kept = weight[:, joint_pos] * math.sqrt(layout.teacher_size / layout.joint_count)

@@ -55,7 +55,7 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     assert split.learner["episode_length"].max() > 8 >= from_portable.learner["episode_length"].max()
 
     # Stripped for shipping: loads as the same teacher, is smaller, and holds nothing to resume from.
-    from unitracker.kernels.observations import ObsLayout
+    from unitracker.kernels.layout import ObsLayout
     from unitracker.learn.checkpoint import strip_checkpoint
     from unitracker.learn.runs import load_teacher
 
@@ -65,7 +65,7 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     stored = load_checkpoint(shipped, layout=straight.layout, restore_global_rng=False)
     assert set(stored.learner) == {"actor_critic", "normalizers"} and stored.extra == {}
     assert stored.iteration == 3 and stored.config == straight.config
-    obs_layout = ObsLayout(body_count=30, joint_count=23, history_length=25, future_count=5)
+    obs_layout = ObsLayout(history_length=25, future_count=5)
     assert load_teacher(shipped, obs_layout, "cpu")[1] == load_teacher(full, obs_layout, "cpu")[1]
 
     # A new run from the shipped file starts from its policy and normalisers: after one more iteration its

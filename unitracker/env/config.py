@@ -10,9 +10,8 @@ import dataclasses
 import os
 from dataclasses import dataclass
 
-from unitracker import robot
 from unitracker.env.sampler import SamplerConfig
-from unitracker.kernels.observations import ObsLayout
+from unitracker.kernels.layout import ObsLayout
 from unitracker.kernels.reference import ReferenceConfig
 from unitracker.sim.builder import SimConfig
 
@@ -179,9 +178,8 @@ class EnvConfig:
 
     @property
     def obs_layout(self) -> ObsLayout:
-        """Sizes of the observations this env builds: the G1's bodies and actuated joints, this config's windows."""
-        return ObsLayout(len(robot.BODY_NAMES), len(robot.ACTUATED_JOINT_NAMES), self.obs.history_length,
-                         self.reference.future_count)
+        """Sizes of the observations this env builds, for this config's history and future windows."""
+        return ObsLayout(self.obs.history_length, self.reference.future_count)
 
 
 def teacher_env_config(env_count: int, **sim_overrides) -> EnvConfig:

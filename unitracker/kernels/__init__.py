@@ -1,14 +1,18 @@
 """Warp kernels of the tracking environment, one module per stage of a control step.
 
-* :mod:`unitracker.kernels.math`: device helpers (``@wp.func``) shared by every stage: frame lookup, quaternion
-  slerp, logarithm, heading frame, projected gravity, and the counter-based random key.
-* :mod:`unitracker.kernels.reference`: the reference window (interpolated motion at ``t, t + dt, ..., t + k·dt``)
-  and the per-step motion-time advance.
-* :mod:`unitracker.kernels.sampling`: reference state initialisation draws and the failure statistics of the
-  adaptive start sampler (driven by :class:`unitracker.env.sampler.MotionSampler`).
+* :mod:`unitracker.kernels.layout`: every vector layout (root coordinates, observations, privileged vector, reward
+  terms) as named offsets; imports no Warp.
+* :mod:`unitracker.kernels.types`: :class:`~unitracker.kernels.types.TrackingModel` and
+  :class:`~unitracker.kernels.types.TrackingData`, the structs the launchers take.
+* :mod:`unitracker.kernels.math`: device helpers (``@wp.func``) shared by every stage.
+* :mod:`unitracker.kernels.reference`: the reference window and the per-step motion-time advance.
+* :mod:`unitracker.kernels.sampling`: start draws and failure statistics of the start sampler
+  (:class:`unitracker.env.sampler.MotionSampler`).
+* :mod:`unitracker.kernels.actions`, ``state``, ``observations``, ``rewards``, ``terminations``, ``reset``,
+  ``randomization``: the stages of the step.
 
-Each module keeps its kernels next to the Python functions that launch them; the launchers carry the docstrings
-(shapes, units, frames, quaternion order). Quaternions are (x, y, z, w) throughout, as Warp stores them.
+Each module keeps its kernels next to the Python functions that launch them. A launcher takes the structs it reads
+and writes and carries the docstring: shapes, units, frames. Quaternions are (x, y, z, w), as Warp stores them.
 """
 
 __all__: list[str] = []

@@ -1,21 +1,22 @@
-"""Policy actions -> PD position targets, through an optional per-env delay line.
+"""Policy actions to PD position targets, through an optional per-env delay line.
 
-``target_q[j] = default_pos[j] + scale[j] · clip(a_{t - delay}[j], -clip, clip)`` for the 23 actuated joints. What
-the policy observes as its previous action, and what the action-rate term compares, is the clipped action it
-commanded, ``clip(a_t)``: a deployed policy knows what it sent, not when the motors took it.
+The target of actuated joint ``j`` is ``default_pos[j] + scale[j] · clip(a_{t − delay}[j], −clip, clip)``. What the
+policy observes as its previous action, and what the action-rate term compares, is the clipped action it commanded,
+``clip(a_t)``: a deployed policy knows what it sent, not when the motors took it.
 
-A non-finite action entry would pass the clip as a bound (``clamp(NaN)`` is ``-clip``) and look like a valid command:
-:func:`check_actions` first replaces the whole action of such an env by zeros (the default pose) and flags it, and the
-env ends its episode as ``DoneReason.NONFINITE_ACTION``, an invalid transition.
+A non-finite action entry would pass the clip as a bound (``clamp(NaN)`` is ``−clip``) and look like a valid command.
+:func:`check_actions` therefore replaces the whole action of such an env by zeros (the default pose) and flags it; the
+env ends the episode as ``DoneReason.NONFINITE_ACTION``, an invalid transition.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["apply_actions", "check_actions"]
+from unitracker.kernels.layout import ROOT_COORD_COUNT
+from unitracker.kernels.types import TrackingData, TrackingModel
 
-ROOT_COORD_COUNT = 7
+__all__ = ["apply_actions", "check_actions"]
 
 
 @wp.kernel
@@ -36,14 +37,13 @@ def _check_actions(
     action_finite_out[env] = finite
 
 
-def check_actions(action: wp.array, action_finite: wp.array) -> None:
+def check_actions(d: TrackingData) -> None:
     """Flag each env whose action holds a non-finite entry, and zero that env's whole action.
 
-    Args:
-        action: Policy actions of this step, shape [E, 23] (written by torch); non-finite rows are zeroed in place.
-        action_finite: Out: whether the env's action was finite, shape [E], bool.
+    Reads and writes ``d.action`` [E, 23]; writes ``d.action_finite`` [E].
     """
-    wp.launch(_check_actions, dim=action.shape[0], inputs=[action], outputs=[action_finite], device=action.device)
+    wp.launch(_check_actions, dim=d.action.shape[0], inputs=[d.action], outputs=[d.action_finite],
+              device=d.action.device)
 
 
 @wp.kernel
@@ -73,26 +73,15 @@ def _apply_actions(
     joint_target_q_out[env, ROOT_COORD_COUNT + j] = default_pos[j] + action_scale[j] * a
 
 
-def apply_actions(
-    default_pos: wp.array, action_scale: wp.array, action_clip: float, action: wp.array, action_delay: wp.array,
-    episode_step: wp.array, action_line: wp.array, clipped_action: wp.array, joint_target_q: wp.array,
-) -> None:
-    """Write PD targets from the policy's actions.
+def apply_actions(m: TrackingModel, d: TrackingData) -> None:
+    """Write the PD targets of this step's actions.
 
-    Args:
-        default_pos: Default joint positions [rad], shape [23].
-        action_scale: Action scale [rad per unit], shape [23].
-        action_clip: Bound on each action entry before scaling.
-        action: Policy actions of this step, shape [E, 23] (written by torch).
-        action_delay: Per-env delay [control steps], shape [E], int32.
-        episode_step: Control steps since each env's reset, shape [E], int32.
-        action_line: Out: delay line of clipped actions, shape [E, max_delay + 1, 23]; zeroed at reset.
-        clipped_action: Out: the clipped action of this step, before the delay, shape [E, 23].
-        joint_target_q: Out: PD targets in the coordinate layout, shape [E, 30] (entries 7.. written).
+    Reads ``d.action``, ``d.action_delay`` and ``d.episode_step``; writes ``d.clipped_action`` [E, 23], this step's
+    slot of ``d.action_line`` and the hinge entries of ``d.joint_target_q`` [E, 30].
     """
-    env_count, joint_count = action.shape
+    env_count, joint_count = d.action.shape
     wp.launch(
         _apply_actions, dim=(env_count, joint_count),
-        inputs=[default_pos, action_scale, action_clip, action, action_delay, episode_step],
-        outputs=[action_line, clipped_action, joint_target_q], device=action.device,
+        inputs=[m.default_pos, m.action_scale, m.action_clip, d.action, d.action_delay, d.episode_step],
+        outputs=[d.action_line, d.clipped_action, d.joint_target_q], device=d.action.device,
     )

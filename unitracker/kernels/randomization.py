@@ -1,25 +1,44 @@
 """Domain randomisation with keyed per-env RNG: model fields at reset, perturbations inside the step.
 
-Model fields (friction, link mass and inertia, torso COM, PD gains, torque limits) are drawn for the envs of a mask
-from the *nominal* values (so re-drawing never accumulates) and written to the world's slice of the flat Newton
-arrays; the caller then notifies the solver. Draw ``n`` of env ``e`` uses ``rng_state(seed, e, n, purpose)``:
-the draws of one env never depend on the env count or on other envs.
+Model fields (friction, link mass and inertia, torso COM, PD gains, torque limits) are drawn for the envs of a mask.
+Each draw starts from the *nominal* values, so re-drawing never accumulates, and is written to the world's slice of
+the flat Newton arrays; the caller then notifies the solver. Draw ``n`` of env ``e`` uses
+``rng_state(seed, e, n, purpose)``: the draws of one env never depend on the env count or on other envs.
 
-Per step (captured): Gaussian feed-forward torque noise and periodic horizontal velocity pushes of the root.
+Per step (captured): Gaussian feed-forward torque noise, and periodic horizontal velocity pushes of the root.
 
-The privileged summary written for the critic, per env (8): friction, mean link-mass scale, torso COM offset
-(x, y, z) [m], mean kp scale, mean kd scale, action delay [steps].
+The draws also write their summary to the privileged vector of the critic
+(:data:`unitracker.kernels.layout.PRIVILEGED_SIZE` entries, named there).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import warp as wp
 
+from unitracker import robot
+from unitracker.kernels.layout import (
+    PRIVILEGED_ACTION_DELAY,
+    PRIVILEGED_COM_OFFSET,
+    PRIVILEGED_FRICTION,
+    PRIVILEGED_KD_SCALE,
+    PRIVILEGED_KP_SCALE,
+    PRIVILEGED_MASS_SCALE,
+    ROOT_DOF_COUNT,
+    ROOT_LIN_VEL,
+)
 from unitracker.kernels.math import rng_state
+from unitracker.kernels.types import TrackingData
 
-__all__ = ["PRIVILEGED_COUNT", "advance_draws", "draw_asset", "draw_dynamics", "perturb"]
+if TYPE_CHECKING:
+    from unitracker.env.config import RandomizationConfig
 
-PRIVILEGED_COUNT = 8
+__all__ = ["NominalModel", "advance_draws", "draw_asset", "draw_dynamics", "perturb"]
+
+TORSO_INDEX = robot.BODY_NAMES.index("torso_link")
+"""Body index of the torso, whose centre of mass is shifted."""
 _ASSET_PURPOSE = 0xA55E
 _FRICTION_PURPOSE = 0xF1C7
 _COM_PURPOSE = 0xC0F0
@@ -27,6 +46,43 @@ _GAIN_PURPOSE = 0x6A17
 _DELAY_PURPOSE = 0xDE1A
 _PUSH_PURPOSE = 0x9054
 _NOISE_PURPOSE = 0x7A0C
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """The nominal per-world model fields that the draws scale, and the robot's shapes per world.
+
+    Copies taken once from the Newton model before any draw, so that every draw starts from them.
+    """
+
+    shape_count: int
+    """Robot shapes per world (all of them get the drawn friction)."""
+    body_mass: wp.array2d[float]
+    """Link masses [kg], shape [E, 30]."""
+    body_inertia: wp.array2d[wp.mat33]
+    """Link inertias [kg·m²] about the COM, link frame, shape [E, 30]."""
+    body_com: wp.array2d[wp.vec3]
+    """Link centres of mass [m], link frame, shape [E, 30]."""
+    joint_target_ke: wp.array2d[float]
+    """PD stiffness per DoF [N·m/rad], shape [E, 29]."""
+    joint_target_kd: wp.array2d[float]
+    """PD damping per DoF [N·m·s/rad], shape [E, 29]."""
+    joint_effort_limit: wp.array2d[float]
+    """Torque limit per DoF [N·m], shape [E, 29]."""
+
+    @classmethod
+    def copy_of(cls, model, env_count: int, shape_count: int) -> NominalModel:
+        """Copies of the per-world fields of the Newton model ``model`` of ``env_count`` worlds."""
+        per_world = (env_count, -1)
+        return cls(
+            shape_count=shape_count,
+            body_mass=wp.clone(model.body_mass).reshape(per_world),
+            body_inertia=wp.clone(model.body_inertia).reshape(per_world),
+            body_com=wp.clone(model.body_com).reshape(per_world),
+            joint_target_ke=wp.clone(model.joint_target_ke).reshape(per_world),
+            joint_target_kd=wp.clone(model.joint_target_kd).reshape(per_world),
+            joint_effort_limit=wp.clone(model.joint_effort_limit).reshape(per_world),
+        )
 
 
 @wp.func
@@ -41,7 +97,6 @@ def _draw_asset(
     friction_range: wp.vec2,
     mass_scale_range: wp.vec2,
     com_offset_range: wp.vec2,
-    torso_index: int,
     shape_world_start: wp.array[wp.int32],
     shape_count: int,
     base_mass: wp.array2d[float],
@@ -74,15 +129,14 @@ def _draw_asset(
     body_inv_inertia_out[env, b] = wp.inverse(inertia)
     mass_scale_out[env, b] = s
     com = base_com[env, b]
-    if b == torso_index:
+    if b == TORSO_INDEX:
         crng = rng_state(seed, env, n, _COM_PURPOSE)
         offset = wp.vec3(_lerp(com_offset_range[0], com_offset_range[1], wp.randf(crng)),
                          _lerp(com_offset_range[0], com_offset_range[1], wp.randf(crng)),
                          _lerp(com_offset_range[0], com_offset_range[1], wp.randf(crng)))
         com = com + offset
-        privileged_out[env, 2] = offset[0]
-        privileged_out[env, 3] = offset[1]
-        privileged_out[env, 4] = offset[2]
+        for k in range(3):
+            privileged_out[env, PRIVILEGED_COM_OFFSET + k] = offset[k]
     body_com_out[env, b] = com
     if b == 0:
         frng = rng_state(seed, env, n, _FRICTION_PURPOSE)
@@ -90,7 +144,7 @@ def _draw_asset(
         start = shape_world_start[env]
         for k in range(shape_count):
             shape_mu_out[start + k] = mu
-        privileged_out[env, 0] = mu
+        privileged_out[env, PRIVILEGED_FRICTION] = mu
 
 
 @wp.kernel
@@ -107,35 +161,30 @@ def _mean_mass_scale(
     total = float(0.0)
     for b in range(mass_scale_in.shape[1]):
         total += mass_scale_in[env, b]
-    privileged_out[env, 1] = total / float(mass_scale_in.shape[1])
+    privileged_out[env, PRIVILEGED_MASS_SCALE] = total / float(mass_scale_in.shape[1])
 
 
-def draw_asset(config, torso_index: int, shape_count: int, nominal: dict, model, env_mask: wp.array,
-               draw_count: wp.array, privileged: wp.array, mass_scale: wp.array) -> None:
+def draw_asset(config: RandomizationConfig, nominal: NominalModel, model, d: TrackingData,
+               env_mask: wp.array) -> None:
     """Draw friction, link masses (inertia scaled alike) and the torso COM offset for the envs of ``env_mask``.
 
-    Args:
-        config: :class:`unitracker.env.config.RandomizationConfig`.
-        torso_index: Body index of the torso (its COM is shifted).
-        shape_count: Robot shapes per world (all of them get the drawn friction).
-        nominal: Nominal per-world ``body_mass`` [E, 30], ``body_inertia`` [E, 30] and ``body_com`` [E, 30].
-        model: The Newton model (its flat arrays are written in place).
-        env_mask: Envs to draw for, [E]; draw_count: per-env draw counter, [E] (read; see :func:`advance_draws`).
-        privileged: Out: per-env summary [E, 8]; mass_scale: Out: per-link mass scale [E, 30].
+    Writes the Newton ``model``'s flat arrays in place (shape friction, mass, inertia, their inverses, COM),
+    ``d.mass_scale`` and the asset part of ``d.privileged``. Reads ``d.draw_count``, the per-env draw counter
+    (:func:`advance_draws` advances it).
     """
-    env_count, body_count = nominal["body_mass"].shape
+    env_count, body_count = nominal.body_mass.shape
     shape2 = (env_count, body_count)
     wp.launch(
         _draw_asset, dim=shape2,
         inputs=[config.seed, wp.vec2(*config.friction_range), wp.vec2(*config.mass_scale_range),
-                wp.vec2(*config.com_offset_range), torso_index, model.shape_world_start, shape_count,
-                nominal["body_mass"], nominal["body_inertia"], nominal["body_com"], env_mask, draw_count],
+                wp.vec2(*config.com_offset_range), model.shape_world_start, nominal.shape_count, nominal.body_mass,
+                nominal.body_inertia, nominal.body_com, env_mask, d.draw_count],
         outputs=[model.shape_material_mu, model.body_mass.reshape(shape2), model.body_inv_mass.reshape(shape2),
                  model.body_inertia.reshape(shape2), model.body_inv_inertia.reshape(shape2),
-                 model.body_com.reshape(shape2), privileged, mass_scale],
+                 model.body_com.reshape(shape2), d.privileged, d.mass_scale],
         device=model.device,
     )
-    wp.launch(_mean_mass_scale, dim=env_count, inputs=[env_mask, mass_scale], outputs=[privileged],
+    wp.launch(_mean_mass_scale, dim=env_count, inputs=[env_mask, d.mass_scale], outputs=[d.privileged],
               device=model.device)
 
 
@@ -164,7 +213,7 @@ def _draw_dynamics(
     env, j = wp.tid()
     if not env_mask_in[env]:
         return
-    dof = 6 + j
+    dof = ROOT_DOF_COUNT + j
     n = draw_count_in[env]
     kp, kd, effort = float(1.0), float(1.0), float(1.0)
     if randomize_gains:
@@ -202,30 +251,33 @@ def _gain_summary(
     for j in range(joint_count):
         kp += gain_scale_in[env, j, 0]
         kd += gain_scale_in[env, j, 1]
-    privileged_out[env, 5] = kp / float(joint_count)
-    privileged_out[env, 6] = kd / float(joint_count)
-    privileged_out[env, 7] = float(action_delay_in[env])
+    privileged_out[env, PRIVILEGED_KP_SCALE] = kp / float(joint_count)
+    privileged_out[env, PRIVILEGED_KD_SCALE] = kd / float(joint_count)
+    privileged_out[env, PRIVILEGED_ACTION_DELAY] = float(action_delay_in[env])
 
 
-def draw_dynamics(config, max_delay: int, nominal: dict, model, env_mask: wp.array, draw_count: wp.array,
-                  action_delay: wp.array, privileged: wp.array, gain_scale: wp.array) -> None:
+def draw_dynamics(config: RandomizationConfig, nominal: NominalModel, model, d: TrackingData,
+                  env_mask: wp.array) -> None:
     """Draw per-joint kp, kd and torque-limit scales and the per-env action delay for the envs of ``env_mask``.
 
-    Gains are drawn when ``config.dynamics``, the delay when ``config.delay``; otherwise nominal values are
-    restored. ``draw_count`` is read, not advanced (see :func:`advance_draws`).
+    Gains are drawn when ``config.dynamics``, the delay (up to the length of ``d.action_line`` less one) when
+    ``config.delay``; otherwise nominal values are restored. Writes the Newton ``model``'s gains and limits,
+    ``d.action_delay``, ``d.gain_scale`` and the dynamics part of ``d.privileged``. ``d.draw_count`` is read, not
+    advanced (see :func:`advance_draws`).
     """
-    env_count, joint_count = gain_scale.shape[0], gain_scale.shape[1]
+    env_count, joint_count = d.gain_scale.shape[0], d.gain_scale.shape[1]
+    max_delay = d.action_line.shape[1] - 1
     dof_shape = (env_count, -1)
     wp.launch(
         _draw_dynamics, dim=(env_count, joint_count),
         inputs=[config.seed, wp.vec2(*config.gain_scale_range), wp.vec2(*config.effort_scale_range), max_delay,
-                config.dynamics, config.delay, nominal["joint_target_ke"], nominal["joint_target_kd"],
-                nominal["joint_effort_limit"], env_mask, draw_count],
+                config.dynamics, config.delay, nominal.joint_target_ke, nominal.joint_target_kd,
+                nominal.joint_effort_limit, env_mask, d.draw_count],
         outputs=[model.joint_target_ke.reshape(dof_shape), model.joint_target_kd.reshape(dof_shape),
-                 model.joint_effort_limit.reshape(dof_shape), action_delay, gain_scale],
+                 model.joint_effort_limit.reshape(dof_shape), d.action_delay, d.gain_scale],
         device=model.device,
     )
-    wp.launch(_gain_summary, dim=env_count, inputs=[env_mask, gain_scale, action_delay], outputs=[privileged],
+    wp.launch(_gain_summary, dim=env_count, inputs=[env_mask, d.gain_scale, d.action_delay], outputs=[d.privileged],
               device=model.device)
 
 
@@ -263,27 +315,26 @@ def _perturb(
     env, j = wp.tid()
     step = step_count_in[0]
     rng = rng_state(seed, env, step, _NOISE_PURPOSE + j)
-    joint_f_out[env, 6 + j] = torque_noise_std * wp.randn(rng)
+    joint_f_out[env, ROOT_DOF_COUNT + j] = torque_noise_std * wp.randn(rng)
     # Each env is pushed at its own phase so pushes do not synchronise across envs.
     if j == 0 and push_interval > 0 and (episode_step_in[env] + env * 7919) % push_interval == push_interval - 1:
         prng = rng_state(seed, env, step, _PUSH_PURPOSE)
-        joint_qd_out[env, 0] = joint_qd_out[env, 0] + push_velocity * (2.0 * wp.randf(prng) - 1.0)
-        joint_qd_out[env, 1] = joint_qd_out[env, 1] + push_velocity * (2.0 * wp.randf(prng) - 1.0)
+        for k in range(2):
+            v = ROOT_LIN_VEL + k
+            joint_qd_out[env, v] = joint_qd_out[env, v] + push_velocity * (2.0 * wp.randf(prng) - 1.0)
 
 
-def perturb(config, step_count: wp.array, episode_step: wp.array, joint_f: wp.array, joint_qd: wp.array) -> None:
-    """Per step: Gaussian feed-forward torque noise on every hinge, and root velocity pushes at per-env phases.
+def perturb(config: RandomizationConfig, d: TrackingData) -> None:
+    """Per step: Gaussian feed-forward torque noise on every hinge of ``d.joint_f``, and root velocity pushes of
+    ``d.joint_qd`` at per-env phases.
 
-    Args:
-        config: :class:`unitracker.env.config.RandomizationConfig`.
-        joint_f: Out: feed-forward joint forces, shape [E, 29] (hinge entries written).
-        joint_qd: Out: joint velocities, shape [E, 29] (root linear velocity kicked on push steps).
+    Keyed by ``(config.seed, env, d.step_count)``; the push phase follows ``d.episode_step``.
     """
-    env_count = episode_step.shape[0]
-    joint_count = joint_f.shape[1] - 6
+    env_count = d.episode_step.shape[0]
+    joint_count = d.joint_f.shape[1] - ROOT_DOF_COUNT
     wp.launch(
         _perturb, dim=(env_count, joint_count),
-        inputs=[config.seed, config.torque_noise_std, config.push_interval_steps, config.push_velocity, step_count,
-                episode_step],
-        outputs=[joint_f, joint_qd], device=joint_f.device,
+        inputs=[config.seed, config.torque_noise_std, config.push_interval_steps, config.push_velocity, d.step_count,
+                d.episode_step],
+        outputs=[d.joint_f, d.joint_qd], device=d.joint_f.device,
     )

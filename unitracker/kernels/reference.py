@@ -153,15 +153,13 @@ def _reference_window(
 def update_reference(library: MotionLibrary, buffers: ReferenceBuffers, *, env_mask: wp.array | None = None) -> None:
     """Write the reference window of every env (or of the envs of ``env_mask``) from its clip and motion time.
 
-    Reads ``buffers.ref_clip_id`` [E] (int32) and ``buffers.ref_time`` [E] (float64, seconds); writes, for window
-    frame ``k`` at time ``t + k·step_dt``: ``ref_body_pos_w``, ``ref_body_lin_vel_w``, ``ref_body_ang_vel_w``
-    [E, K + 1, 30] vec3 (lerp; world frame; m, m/s, rad/s), ``ref_body_quat_w`` [E, K + 1, 30] (slerp along the
-    shortest arc, unit norm, (x, y, z, w), world frame), ``ref_joint_pos`` [E, K + 1, 29] rad and
-    ``ref_joint_vel`` [E, K + 1, 29] rad/s (lerp), and per env ``ref_time_left`` [s] and ``ref_done``.
-    Times before 0 read the first frame, times past the clip's last frame read the last frame, and times on a
-    frame read that frame bitwise (see :func:`unitracker.kernels.math.frame_blend`). Only clip ``c``'s frames are
-    read for an env on clip ``c``. With ``env_mask`` ([E], bool), the other envs' window is left untouched (a reset
-    recomputes only the envs it moved to a new start).
+    Reads ``buffers.ref_clip_id`` [E] (int32) and ``buffers.ref_time`` [E] (float64, seconds). Writes window frame
+    ``k`` at time ``t + k·step_dt`` of every field of :class:`ReferenceBuffers`: positions, velocities and joints by
+    lerp, orientations by slerp along the shortest arc (unit norm); and per env ``ref_time_left`` [s] and
+    ``ref_done``. Times before 0 read the first frame, times past the clip's last frame read the last frame, and times
+    on a frame read that frame bitwise (see :func:`unitracker.kernels.math.frame_blend`). Only clip ``c``'s frames
+    are read for an env on clip ``c``. With ``env_mask`` ([E], bool) the other envs' window is left untouched: a
+    reset recomputes only the envs it moved to a new start.
     """
     if library.device != buffers.device:
         raise ValueError(f"library on {library.device}, reference buffers on {buffers.device}")

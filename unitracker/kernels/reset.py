@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import warp as wp
 
+from unitracker.kernels.layout import ROOT_ANG_VEL, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_LIN_VEL, ROOT_POS, ROOT_QUAT
+from unitracker.kernels.reference import ReferenceBuffers
+from unitracker.kernels.types import TrackingData, TrackingModel
+
 __all__ = ["advance_episode", "clear_env_buffers", "reference_joint_state"]
 
 
@@ -38,40 +42,30 @@ def _reference_joint_state(
     w = ref_body_ang_vel_in[env, 0, 0]
     v_com = ref_body_lin_vel_in[env, 0, 0] + wp.cross(w, wp.quat_rotate(q, body_com[env % body_com.shape[0], 0]))
     for k in range(3):
-        joint_q_out[env, k] = p[k]
-        joint_qd_out[env, k] = v_com[k]
-        joint_qd_out[env, 3 + k] = w[k]
-    joint_q_out[env, 2] = p[2] + height_offset
-    joint_q_out[env, 3] = q[0]
-    joint_q_out[env, 4] = q[1]
-    joint_q_out[env, 5] = q[2]
-    joint_q_out[env, 6] = q[3]
+        joint_q_out[env, ROOT_POS + k] = p[k]
+        joint_qd_out[env, ROOT_LIN_VEL + k] = v_com[k]
+        joint_qd_out[env, ROOT_ANG_VEL + k] = w[k]
+    joint_q_out[env, ROOT_POS + 2] = p[2] + height_offset
+    for k in range(4):
+        joint_q_out[env, ROOT_QUAT + k] = q[k]
     for j in range(actuated_index.shape[0]):
-        joint_q_out[env, 7 + j] = ref_joint_pos_in[env, 0, actuated_index[j]]
-        joint_qd_out[env, 6 + j] = ref_joint_vel_in[env, 0, actuated_index[j]]
+        joint_q_out[env, ROOT_COORD_COUNT + j] = ref_joint_pos_in[env, 0, actuated_index[j]]
+        joint_qd_out[env, ROOT_DOF_COUNT + j] = ref_joint_vel_in[env, 0, actuated_index[j]]
 
 
-def reference_joint_state(
-    body_com: wp.array, actuated_index: wp.array, height_offset: float, env_mask: wp.array, reference,
-    joint_q: wp.array, joint_qd: wp.array,
-) -> None:
-    """Joint state of reference frame 0 for the envs of ``env_mask`` (others untouched).
+def reference_joint_state(m: TrackingModel, d: TrackingData, reference: ReferenceBuffers, env_mask: wp.array) -> None:
+    """Write the joint state of reference frame 0 to ``d.reset_joint_q`` [E, 30] and ``d.reset_joint_qd`` [E, 29].
 
-    Args:
-        body_com: Centre of mass of each body in its link frame [m], shape [E, 30] (per world, possibly randomised).
-        actuated_index: Index of each actuated joint among the reference's 29, shape [23].
-        height_offset: [m] added to the root height.
-        env_mask: Envs to write, shape [E].
-        reference: :class:`unitracker.kernels.reference.ReferenceBuffers`.
-        joint_q: Out: shape [E, 30] (root position, quaternion xyzw, 23 hinges).
-        joint_qd: Out: shape [E, 29] (root COM linear and angular velocity in world frame, 23 hinge rates).
+    Only the envs of ``env_mask`` ([E], bool) are written. The root gets the reference pelvis pose, raised by
+    ``m.height_offset``, and its COM velocity in world frame (from the per-world ``m.body_com``); the hinges get the
+    reference joints of ``m.actuated_index``.
     """
     wp.launch(
         _reference_joint_state, dim=env_mask.shape[0],
-        inputs=[body_com, actuated_index, height_offset, env_mask, reference.ref_body_pos_w,
+        inputs=[m.body_com, m.actuated_index, m.height_offset, env_mask, reference.ref_body_pos_w,
                 reference.ref_body_quat_w, reference.ref_body_lin_vel_w, reference.ref_body_ang_vel_w,
                 reference.ref_joint_pos, reference.ref_joint_vel],
-        outputs=[joint_q, joint_qd], device=joint_q.device,
+        outputs=[d.reset_joint_q, d.reset_joint_qd], device=d.reset_joint_q.device,
     )
 
 
@@ -96,15 +90,16 @@ def _clear_env_buffers(
         pending_randomization_out[env] = True
 
 
-def clear_env_buffers(env_mask: wp.array, last_action: wp.array, action_line: wp.array, episode_step: wp.array,
-                      pending_randomization: wp.array) -> None:
-    """Forget the previous episode of the envs of ``env_mask``: actions, delay line, step count.
+def clear_env_buffers(d: TrackingData, env_mask: wp.array) -> None:
+    """Forget the previous episode of the envs of ``env_mask``: zero ``d.last_action``, ``d.action_line`` and
+    ``d.episode_step``, and set ``d.pending_randomization``.
 
-    The observation history is refilled by :func:`unitracker.kernels.observations.push_history`; the envs are
-    marked for re-randomisation at the next :meth:`unitracker.env.TrackingEnv.apply_randomization`.
+    :func:`unitracker.kernels.observations.push_history` refills the observation history;
+    :meth:`unitracker.env.TrackingEnv.apply_randomization` re-draws the marked envs.
     """
-    wp.launch(_clear_env_buffers, dim=last_action.shape, inputs=[env_mask],
-              outputs=[last_action, action_line, episode_step, pending_randomization], device=last_action.device)
+    wp.launch(_clear_env_buffers, dim=d.last_action.shape, inputs=[env_mask],
+              outputs=[d.last_action, d.action_line, d.episode_step, d.pending_randomization],
+              device=d.last_action.device)
 
 
 @wp.kernel
@@ -119,7 +114,7 @@ def _advance_episode(
         step_count_out[0] = step_count_out[0] + 1
 
 
-def advance_episode(episode_step: wp.array, step_count: wp.array) -> None:
-    """Count one control step: per env (``episode_step``, [E]) and globally (``step_count``, [1])."""
-    wp.launch(_advance_episode, dim=episode_step.shape[0], outputs=[episode_step, step_count],
-              device=episode_step.device)
+def advance_episode(d: TrackingData) -> None:
+    """Count one control step: per env in ``d.episode_step`` [E] and globally in ``d.step_count`` [1]."""
+    wp.launch(_advance_episode, dim=d.episode_step.shape[0], outputs=[d.episode_step, d.step_count],
+              device=d.episode_step.device)

@@ -1,37 +1,40 @@
 """The paper's reward table as one kernel: per-term values and their weighted sum.
 
-Every quantity is compared in world frame against reference frame 0 (the reference *now*, after the step), with
-link-origin velocities. Tracking terms are ``exp(-mse / σ²)``; see :class:`unitracker.env.config.RewardConfig` for
-weights and widths. Each term's weighted value is written to its column of ``reward_terms`` (so logs show what
-the policy is paid for) and the row sum is the reward.
+Every quantity is compared in world frame against reference frame 0 (the reference now, after the step), with
+link-origin velocities. Tracking terms are ``exp(−mse / σ²)``; :class:`unitracker.env.config.RewardConfig` holds the
+weights and widths. Each term's weighted value is written to its column of the reward terms, so that logs show what
+the policy is paid for; the row sum is the reward. :mod:`unitracker.kernels.layout` names the columns.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from unitracker.kernels.math import quat_angle_between
-from unitracker.kernels.terminations import FAILURE_BITS, INVALID_BITS
-
-__all__ = ["REWARD_TERM_NAMES", "reward_weights", "update_rewards"]
-
-REWARD_TERM_NAMES: tuple[str, ...] = (
-    "keypoint", "feet", "body_rot", "joint_pos", "joint_vel", "body_lin_vel", "body_ang_vel",
-    "action_rate", "torque", "slippage", "termination",
+from unitracker.kernels.layout import (
+    CURRICULUM_TERM_BITS,
+    REWARD_ACTION_RATE,
+    REWARD_BODY_ANG_VEL,
+    REWARD_BODY_LIN_VEL,
+    REWARD_BODY_ROT,
+    REWARD_FEET,
+    REWARD_JOINT_POS,
+    REWARD_JOINT_VEL,
+    REWARD_KEYPOINT,
+    REWARD_SLIPPAGE,
+    REWARD_TERM_COUNT,
+    REWARD_TERMINATION,
+    REWARD_TORQUE,
+    ROOT_COORD_COUNT,
+    ROOT_DOF_COUNT,
+    TRACKING_TERM_COUNT,
 )
-"""Columns of ``reward_terms``, in order."""
-CURRICULUM_TERMS = ("action_rate", "torque", "slippage")
-"""Terms whose weight is multiplied by the curriculum scale."""
+from unitracker.kernels.math import quat_angle_between
+from unitracker.kernels.reference import ReferenceBuffers
+from unitracker.kernels.state import RobotState
+from unitracker.kernels.terminations import FAILURE_BITS, INVALID_BITS
+from unitracker.kernels.types import TrackingData, TrackingModel
 
-
-def reward_weights(config) -> list[float]:
-    """Weights in :data:`REWARD_TERM_NAMES` order from a :class:`unitracker.env.config.RewardConfig`."""
-    return [getattr(config, f"{name}_weight") for name in REWARD_TERM_NAMES]
-
-
-def reward_sigmas(config) -> list[float]:
-    """Kernel widths of the seven tracking terms, in order."""
-    return [getattr(config, f"{name}_sigma") for name in REWARD_TERM_NAMES[:7]]
+__all__ = ["update_rewards"]
 
 
 @wp.func
@@ -76,9 +79,8 @@ def _rewards(
     reward_out: wp.array[float],
 ):
     env = wp.tid()
-    term_count = reward_terms_out.shape[1]
     if (done_reason_in[env] & INVALID_BITS) != 0:
-        for t in range(term_count):
+        for t in range(REWARD_TERM_COUNT):
             reward_terms_out[env, t] = 0.0
         reward_out[env] = 0.0
         return
@@ -119,8 +121,8 @@ def _rewards(
     joint_count = actuated_index.shape[0]
     for j in range(joint_count):
         ref_j = actuated_index[j]
-        q = joint_q_in[env, 7 + j]
-        qd = joint_qd_in[env, 6 + j]
+        q = joint_q_in[env, ROOT_COORD_COUNT + j]
+        qd = joint_qd_in[env, ROOT_DOF_COUNT + j]
         dq = ref_joint_pos_in[env, 0, ref_j] - q
         dqd = ref_joint_vel_in[env, 0, ref_j] - qd
         jpos += dq * dq
@@ -128,9 +130,10 @@ def _rewards(
         da = action_in[env, j] - last_action_in[env, j]
         rate += da * da
         w = env % joint_target_ke.shape[0]
-        limit = joint_effort_limit[w, 6 + j]
-        tau = wp.clamp(joint_target_ke[w, 6 + j] * (joint_target_q_in[env, 7 + j] - q)
-                       - joint_target_kd[w, 6 + j] * qd, -limit, limit)
+        dof = ROOT_DOF_COUNT + j
+        limit = joint_effort_limit[w, dof]
+        tau = wp.clamp(joint_target_ke[w, dof] * (joint_target_q_in[env, ROOT_COORD_COUNT + j] - q)
+                       - joint_target_kd[w, dof] * qd, -limit, limit)
         torque += tau * tau
     jpos = jpos / float(joint_count)
     jvel = jvel / float(joint_count)
@@ -138,56 +141,46 @@ def _rewards(
     failed = float(0.0)
     if (done_reason_in[env] & FAILURE_BITS) != 0:
         failed = 1.0
+    values = wp.vector(dtype=float, length=REWARD_TERM_COUNT)
+    values[REWARD_KEYPOINT] = keypoint
+    values[REWARD_FEET] = feet
+    values[REWARD_BODY_ROT] = rot
+    values[REWARD_JOINT_POS] = jpos
+    values[REWARD_JOINT_VEL] = jvel
+    values[REWARD_BODY_LIN_VEL] = lin
+    values[REWARD_BODY_ANG_VEL] = ang
+    values[REWARD_ACTION_RATE] = rate
+    values[REWARD_TORQUE] = torque
+    values[REWARD_SLIPPAGE] = slip
+    values[REWARD_TERMINATION] = failed
     c = curriculum[0]
-    values = wp.vector(
-        _tracking(keypoint, sigma[0]), _tracking(feet, sigma[1]), _tracking(rot, sigma[2]),
-        _tracking(jpos, sigma[3]), _tracking(jvel, sigma[4]), _tracking(lin, sigma[5]), _tracking(ang, sigma[6]),
-        c * rate, c * torque, c * slip, failed, length=11, dtype=float,
-    )
     total = float(0.0)
-    for t in range(term_count):
-        r = weight[t] * values[t]
+    for t in range(REWARD_TERM_COUNT):
+        value = values[t]
+        if t < TRACKING_TERM_COUNT:
+            value = _tracking(value, sigma[t])  # the tracking terms come first; sigma[t] is term t's width
+        if (CURRICULUM_TERM_BITS >> t) & 1:
+            value = c * value
+        r = weight[t] * value
         reward_terms_out[env, t] = r
         total += r
     reward_out[env] = total
 
 
-def update_rewards(
-    weight: wp.array, sigma: wp.array, curriculum: wp.array, keypoint_index: wp.array, feet_index: wp.array,
-    actuated_index: wp.array, contact_threshold: float, model, robot, joint_q: wp.array, joint_qd: wp.array,
-    joint_target_q: wp.array, feet_force: wp.array, action: wp.array, last_action: wp.array,
-    done_reason: wp.array, reference, reward_terms: wp.array, reward: wp.array,
-) -> None:
-    """Compute every reward term of every env.
+def update_rewards(m: TrackingModel, d: TrackingData, robot: RobotState, reference: ReferenceBuffers) -> None:
+    """Write every reward term of every env to ``d.reward_terms`` [E, 11] and their sum to ``d.reward`` [E].
 
-    Args:
-        weight: Term weights in :data:`REWARD_TERM_NAMES` order, shape [11].
-        sigma: Widths of the seven tracking terms, shape [7].
-        curriculum: Scale on the regularisation and penalty weights, shape [1] (changed at run time without
-            recapturing the step).
-        keypoint_index, feet_index: Body indices, int32. actuated_index: index of each actuated joint among 29.
-        contact_threshold: [N] of vertical foot force that counts as contact.
-        model: The Newton model (per-world PD gains and effort limits, possibly randomised).
-        robot: :class:`unitracker.kernels.state.RobotState`.
-        joint_q, joint_qd, joint_target_q: [E, 30], [E, 29], [E, 30].
-        feet_force: Contact force per foot [N], world frame, shape [E, 2] of vec3.
-        action: The clipped action the policy commanded this step (before any delay), shape [E, 23];
-            last_action: the one before.
-        done_reason: :class:`unitracker.kernels.terminations.DoneReason` bits of this step.
-        reference: :class:`unitracker.kernels.reference.ReferenceBuffers` (frame 0 is compared).
-        reward_terms: Out: weighted term values, shape [E, 11]; invalid envs get zeros.
-        reward: Out: their sum, shape [E].
+    Compares the robot with reference frame 0. Reads ``d.joint_q``, ``d.joint_qd``, ``d.joint_target_q`` and the
+    per-world PD gains and limits (the torque term), ``d.feet_force`` (slippage), ``d.clipped_action`` against
+    ``d.last_action`` (action rate) and ``d.done_reason`` (termination). Invalid envs get zeros.
     """
-    env_count = reward.shape[0]
-    dof_shape = (env_count, -1)
     wp.launch(
-        _rewards, dim=env_count,
-        inputs=[weight, sigma, curriculum, keypoint_index, feet_index, actuated_index, contact_threshold,
-                model.joint_target_ke.reshape(dof_shape), model.joint_target_kd.reshape(dof_shape),
-                model.joint_effort_limit.reshape(dof_shape), robot.body_pos_w, robot.body_quat_w,
-                robot.body_lin_vel_w, robot.body_ang_vel_w, joint_q, joint_qd, joint_target_q, feet_force, action,
-                last_action, done_reason, reference.ref_body_pos_w, reference.ref_body_quat_w,
-                reference.ref_body_lin_vel_w, reference.ref_body_ang_vel_w, reference.ref_joint_pos,
-                reference.ref_joint_vel],
-        outputs=[reward_terms, reward], device=reward.device,
+        _rewards, dim=d.env_count,
+        inputs=[m.reward_weight, m.reward_sigma, m.curriculum, m.keypoint_index, m.feet_index, m.actuated_index,
+                m.contact_threshold, m.joint_target_ke, m.joint_target_kd, m.joint_effort_limit, robot.body_pos_w,
+                robot.body_quat_w, robot.body_lin_vel_w, robot.body_ang_vel_w, d.joint_q, d.joint_qd,
+                d.joint_target_q, d.feet_force, d.clipped_action, d.last_action, d.done_reason,
+                reference.ref_body_pos_w, reference.ref_body_quat_w, reference.ref_body_lin_vel_w,
+                reference.ref_body_ang_vel_w, reference.ref_joint_pos, reference.ref_joint_vel],
+        outputs=[d.reward_terms, d.reward], device=d.reward.device,
     )

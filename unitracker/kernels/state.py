@@ -85,15 +85,20 @@ def _finite_check(
     finite_out[env] = ok
 
 
-def update_robot_state(model, state, env_count: int, body_count: int, out: RobotState, *,
-                       env_mask: wp.array | None = None) -> None:
+def update_robot_state(model, state, out: RobotState, *, env_mask: wp.array | None = None) -> None:
     """Fill ``out`` from the simulator's state: link-origin poses and velocities, and the finite flag.
 
     With ``env_mask`` ([E], bool) only those envs are written (a reset changes only the envs it resets).
 
-    The finite flag checks the joint state (which the solver integrates; body state is derived from it). A
-    non-finite env's body state is still written; consumers check :attr:`RobotState.finite` first.
+    The finite flag checks the joint state, which the solver integrates; body state is derived from it. A non-finite
+    env's body state is still written; consumers check :attr:`RobotState.finite` first.
+
+    Args:
+        model: The Newton model (per-world ``body_com``).
+        state: The Newton state (``body_q``, ``body_qd``, ``joint_q``, ``joint_qd`` of all worlds).
+        out: The robot state of the E worlds.
     """
+    env_count, body_count = out.body_pos_w.shape
     wp.launch(
         _robot_state, dim=(env_count, body_count),
         inputs=[model.body_com.reshape((env_count, body_count)), state.body_q.reshape((env_count, body_count)),

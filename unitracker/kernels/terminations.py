@@ -1,8 +1,8 @@
 """Episode ends as a per-env bitmask of done reasons.
 
-Failures (``FALL``, ``TRACKING``) are terminations; ``END_OF_CLIP`` and ``TIME_LIMIT`` are time-outs (truncations,
-bootstrapped by the learner); ``NONFINITE_ACTION``, ``NONFINITE`` and ``OVERFLOW`` end the episode too but mark the
-transition invalid (masked out of learning), and the env is reset alone.
+Failures (``FALL``, ``TRACKING``) are terminations. ``END_OF_CLIP`` and ``TIME_LIMIT`` are time-outs: truncations,
+bootstrapped by the learner. ``NONFINITE_ACTION``, ``NONFINITE`` and ``OVERFLOW`` end the episode too, but mark the
+transition invalid: it is masked out of learning, and the env is reset alone.
 """
 
 from __future__ import annotations
@@ -12,6 +12,9 @@ import enum
 import warp as wp
 
 from unitracker.kernels.math import gravity_projected
+from unitracker.kernels.reference import ReferenceBuffers
+from unitracker.kernels.state import RobotState
+from unitracker.kernels.types import TrackingData, TrackingModel
 
 __all__ = ["FAILURE_BITS", "INVALID_BITS", "DoneReason", "failure_name", "update_terminations"]
 
@@ -119,34 +122,20 @@ def _terminations(
     reset_out[env] = reason != 0
 
 
-def update_terminations(
-    keypoint_index: wp.array, config, robot, action_finite: wp.array, overflow: wp.array, episode_step: wp.array,
-    reference,
-    keypoint_distance: wp.array, done_reason: wp.array, terminated: wp.array, truncated: wp.array,
-    valid: wp.array, reset: wp.array,
-) -> None:
+def update_terminations(m: TrackingModel, d: TrackingData, robot: RobotState, reference: ReferenceBuffers) -> None:
     """Evaluate the done reasons of every env after its physics step.
 
-    Args:
-        keypoint_index: Body index of each tracked keypoint, shape [14], int32.
-        config: :class:`unitracker.env.config.TerminationConfig`.
-        robot: :class:`unitracker.kernels.state.RobotState` (``finite`` and world-frame link poses).
-        action_finite: Whether the policy's action of this step was finite, shape [E], bool
-            (:func:`unitracker.kernels.actions.check_actions`).
-        overflow: Solver overflow bits of the last control step, shape [E].
-        episode_step: Control steps since reset (after this step), shape [E].
-        reference: :class:`unitracker.kernels.reference.ReferenceBuffers` (frame 0 is now).
-        keypoint_distance: Out: mean keypoint distance [m], world frame, shape [E].
-        done_reason: Out: :class:`DoneReason` bits, shape [E], int32.
-        terminated: Out: ended by a failure (and valid), shape [E], bool.
-        truncated: Out: ended otherwise (time-out or invalid), shape [E], bool.
-        valid: Out: the transition may be learned from, shape [E], bool.
-        reset: Out: the env must be reset now, shape [E], bool.
+    Compares the robot's keypoints with reference frame 0 and reads ``robot.finite``, ``d.action_finite``,
+    ``d.overflow``, ``d.episode_step`` (after this step) and ``reference.ref_done``. Writes ``d.keypoint_distance``
+    (mean keypoint distance [m], world frame), ``d.done_reason`` (:class:`DoneReason` bits), ``d.terminated``
+    (ended by a failure, and valid), ``d.truncated`` (ended otherwise), ``d.valid`` (no invalid bit) and
+    ``d.reset_mask`` (any bit: reset now), each [E].
     """
     wp.launch(
-        _terminations, dim=done_reason.shape[0],
-        inputs=[keypoint_index, config.gravity_xy_limit, config.keypoint_distance_limit, config.max_episode_steps,
-                config.early_termination, action_finite, robot.finite, overflow, episode_step, reference.ref_done,
+        _terminations, dim=d.env_count,
+        inputs=[m.keypoint_index, m.gravity_xy_limit, m.keypoint_distance_limit, m.max_episode_steps,
+                m.early_termination, d.action_finite, robot.finite, d.overflow, d.episode_step, reference.ref_done,
                 robot.body_pos_w, robot.body_quat_w, reference.ref_body_pos_w],
-        outputs=[keypoint_distance, done_reason, terminated, truncated, valid, reset], device=done_reason.device,
+        outputs=[d.keypoint_distance, d.done_reason, d.terminated, d.truncated, d.valid, d.reset_mask],
+        device=d.done_reason.device,
     )
