@@ -1,10 +1,9 @@
 """The physics core: N G1 worlds on SolverMuJoCo (MuJoCo-Warp), stepped one control step at a time.
 
-One control step is ``decimation`` physics steps of ``physics_dt``; it is recorded once as a Warp graph (CUDA
-graphs on GPU, Warp's CPU graphs on CPU) and replayed. During the step the solver's per-world overflow bitmask is
-OR-ed into :attr:`Simulator.overflow`, and the feet contact forces of the last substep are exported, so that
-nothing is lost silently: strict mode raises on the first overflowing world; otherwise the bits stay per world for
-the environment's guards to act on.
+One control step is ``decimation`` physics steps of ``physics_dt``. It is recorded once as a Warp graph (CUDA graphs
+on GPU, Warp's CPU graphs on CPU) and replayed. During the step the solver's per-world overflow bits are OR-ed into
+:attr:`Simulator.overflow`, and the feet contact forces of the last substep are exported. Nothing is lost silently:
+strict mode raises on the first overflowing world; otherwise the bits stay per world for the env's guards.
 """
 
 from __future__ import annotations
@@ -12,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from unitracker.sim.builder import ROOT_COORD_COUNT, SimConfig, build_model
+from unitracker.kernels.layout import ROOT_COORD_COUNT
+from unitracker.sim.builder import SimConfig, build_model
 
 __all__ = ["Simulator"]
 
@@ -113,8 +113,12 @@ class Simulator:
 
     # Stepping -------------------------------------------------------------------------------------------------
 
-    def _control_step(self) -> None:
-        """The Warp work of one control step (recorded by :meth:`capture`)."""
+    def control_step(self) -> None:
+        """Launch the Warp work of one control step: ``decimation`` substeps, overflow bits, feet forces.
+
+        Only Warp launches on preallocated arrays, so it can be recorded in a graph: :meth:`capture` records it alone,
+        :class:`unitracker.env.TrackingEnv` inside its own step. :meth:`step` replays the recording.
+        """
         self.overflow.zero_()
         dt = self.config.physics_dt
         for substep in range(self.config.decimation):
@@ -134,7 +138,7 @@ class Simulator:
         capturing again.
         """
         with wp.ScopedCapture(device=self.device) as capture:
-            self._control_step()
+            self.control_step()
         self._graph = capture.graph
 
     def step(self) -> None:
@@ -146,7 +150,7 @@ class Simulator:
         if self._graph is not None:
             wp.capture_launch(self._graph)
         else:
-            self._control_step()
+            self.control_step()
         if self.config.strict:
             self.raise_on_overflow()
 
