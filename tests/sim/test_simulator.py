@@ -9,6 +9,7 @@ import pytest
 import warp as wp
 
 from unitracker.sim import SimConfig, Simulator
+from unitracker.sim.engine import CONVERGENCE_BITS
 
 STIFF = 10.0
 """Gain scale at which the G1 holds its default pose unactuated (nominal gains do not; that is physics)."""
@@ -116,3 +117,16 @@ def test_too_small_nconmax_is_detected(device):
     with pytest.raises(RuntimeError, match="capacity overflow"):
         for _ in range(40):
             strict.step()
+
+
+def test_exhausted_iteration_budget_is_not_an_overflow(device):
+    """One solver iteration and one line-search step: the solver flags its budget in its own bits, the simulator's
+    overflow stays clear (the step is valid)."""
+    config = SimConfig(world_count=2, root_height=0.9, iterations=1, ls_iterations=1)
+    sim = Simulator(config, device=device)
+    raw = 0
+    for _ in range(20):
+        sim.step()
+        raw |= int(np.bitwise_or.reduce(sim._observe_last.overflow.numpy()))
+        assert np.all(sim.overflow.numpy() == 0)
+    assert raw & CONVERGENCE_BITS

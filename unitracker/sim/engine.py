@@ -1,9 +1,10 @@
 """The physics core: N G1 worlds on SolverMuJoCo (MuJoCo-Warp), stepped one control step at a time.
 
 One control step is ``decimation`` physics steps of ``physics_dt``. It is recorded once as a Warp graph (CUDA graphs
-on GPU, Warp's CPU graphs on CPU) and replayed. During the step the solver's per-world overflow bits are OR-ed into
-:attr:`Simulator.overflow`, and the feet contact forces of the last substep are exported. Nothing is lost silently:
-strict mode raises on the first overflowing world; otherwise the bits stay per world for the env's guards.
+on GPU, Warp's CPU graphs on CPU) and replayed. During the step the solver's per-world capacity-overflow bits are
+OR-ed into :attr:`Simulator.overflow`; an exhausted iteration budget is not an overflow. The feet contact forces of
+the last substep are exported. Nothing is lost silently: strict mode raises on the first overflowing world;
+otherwise the bits stay per world for the env's guards.
 """
 
 from __future__ import annotations
@@ -14,7 +15,21 @@ import warp as wp
 from unitracker.kernels.layout import ROOT_COORD_COUNT
 from unitracker.sim.builder import SimConfig, build_model
 
-__all__ = ["Simulator"]
+__all__ = ["CONVERGENCE_BITS", "Simulator"]
+
+
+def _convergence_bits() -> int:
+    from mujoco_warp import OverflowType
+
+    return int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+
+
+CONVERGENCE_BITS = wp.constant(_convergence_bits())
+"""Solver bits that flag an exhausted iteration budget, not a capacity overflow.
+
+A fixed budget (the RL setting) often ends before convergence; the step is still valid, so these bits are dropped
+from :attr:`Simulator.overflow`.
+"""
 
 
 @wp.kernel
@@ -25,7 +40,7 @@ def _accumulate_overflow(
     overflow_out: wp.array[wp.int32],
 ):
     world = wp.tid()
-    overflow_out[world] = overflow_out[world] | step_overflow_in[world]
+    overflow_out[world] = overflow_out[world] | (step_overflow_in[world] & ~CONVERGENCE_BITS)
 
 
 @wp.kernel
@@ -67,7 +82,8 @@ class Simulator:
         layout: Per-world index maps.
         state: The one state (the solver steps it in place).
         control: PD targets: ``control.joint_target_q`` in the coordinate layout (7 free-base slots unused).
-        overflow: Per-world OR of the solver's overflow bitmask over the last control step, shape [world_count].
+        overflow: Per-world OR of the solver's overflow bitmask over the last control step, without
+            :data:`CONVERGENCE_BITS`, shape [world_count].
         feet_force: Contact force on each foot [N], world frame, shape [world_count * 2], rows
             ``[w0 left, w0 right, w1 left, ...]``, from the last substep.
     """
