@@ -3,7 +3,7 @@
 # starts from INIT at full penalties (default: the shipped teacher; SCORE_INIT=1 scores it first), trains for BUDGET
 # seconds with real clips weighing REAL_WEIGHT in the start draws, and scores the checkpoint per evaluation group on
 # SPLITS (default: test; none with SPLITS=" "). Back: the shipped policy, the leg's log, the scores (summary JSON and
-# per-clip CSV). LEG: the leg's number (names the files).
+# per-clip CSV), the run's TensorBoard events. LEG: the leg's number (names the files).
 source tools/gpu/common.sh
 BUDGET=${BUDGET:-420}
 LEG=${LEG:-1}
@@ -33,4 +33,5 @@ python train/teacher.py --device cuda --env-count 4096 $DATA --run-dir $RUN --ti
   --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 --real-clip-weight $REAL_WEIGHT $FROM 2>&1 | quiet > $OUT/leg$LEG.log
 tail -3 $OUT/leg$LEG.log
 python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
+tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard  # the periodic evaluations, for the curve
 for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
