@@ -58,6 +58,7 @@ from unitracker.learn.residual import (
     residual_update,
     student_record,
 )
+from unitracker.eval.sweep import sweep_evaluator
 from unitracker.learn.runs import (
     RUN_CHECKPOINT,
     RolloutTally,
@@ -70,7 +71,6 @@ from unitracker.learn.runs import (
     rank_checkpoint,
     progress,
     start_process,
-    sweep_evaluator,
     train_iteration,
 )
 from unitracker.motion.dataset import DatasetConfig, default_dataset

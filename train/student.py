@@ -42,6 +42,7 @@ from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
 from unitracker.learn.distributed import RankZeroLogger
+from unitracker.eval.sweep import sweep_evaluator
 from unitracker.learn.runs import (
     RUN_CHECKPOINT,
     RolloutTally,
@@ -55,7 +56,6 @@ from unitracker.learn.runs import (
     progress,
     start_process,
     student_layout,
-    sweep_evaluator,
     train_iteration,
 )
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network

@@ -34,6 +34,7 @@ from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
 from unitracker.learn.models import ActorCritic, ActorCriticConfig
 from unitracker.learn.ppo import PPO, PPOConfig
+from unitracker.eval.sweep import sweep_evaluator
 from unitracker.learn.runs import (
     RUN_CHECKPOINT,
     RolloutTally,
@@ -45,7 +46,6 @@ from unitracker.learn.runs import (
     rank_checkpoint,
     progress,
     start_process,
-    sweep_evaluator,
     teacher_layout,
     train_iteration,
 )

@@ -18,7 +18,8 @@ from unitracker.env.config import EnvConfig, RandomizationConfig
 from unitracker.eval.metrics import ClipMetrics, evaluate_clip, heading_yaw
 from unitracker.kernels.terminations import DoneReason, failure_name
 
-__all__ = ["evaluation_config", "evaluation_env", "reference_replay_policy", "sweep"]
+__all__ = ["evaluation_config", "evaluation_env", "reference_replay_policy", "spread_indices", "sweep",
+           "sweep_evaluator"]
 
 _INVALID = int(DoneReason.NONFINITE_ACTION | DoneReason.NONFINITE | DoneReason.OVERFLOW)
 
@@ -161,3 +162,55 @@ def sweep(env, clip_indices: list[int], policy: Policy, *, on_step: Callable | N
     if bar is not None:
         bar.close()
     return [results[c] for c in clip_indices]
+
+
+def spread_indices(total: int, count: int) -> list[int]:
+    """``min(count, total)`` distinct indices in ``[0, total)`` spread evenly from the first on."""
+    count = min(count, total)
+    return [index * total // count for index in range(count)]
+
+
+def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0):
+    """Periodic evaluation of a training run: ``clip_count`` clips spread evenly over ``library`` on a separate
+    deterministic env (:func:`evaluation_config` of the training env's config).
+
+    The clips are every ``clip_count``-th of the library's order, not its first ones: a library lists its clips by
+    family, so a prefix would score only the first few families (for the default dataset the three easiest).
+
+    Returns:
+        ``run(prefix, policy) -> {f"{prefix}/success_rate", .../mpkpe_mm, .../vel_dist, .../acc_dist,
+        .../mpkpe_local_mm, .../frames_tracked, .../root_drift_m}``: the summary metrics, the fraction of all the
+        clips' frames tracked before an episode ended, and the mean root drift [m] on the clips' last tracked frames
+        (the two show progress on clips that do not succeed yet); when the clips span several evaluation groups,
+        also ``f"{prefix}_<group>/success_rate"`` and ``.../mpkpe_mm`` per group.
+    """
+    from unitracker.env import TrackingEnv
+    from unitracker.eval.metrics import summarize
+    from unitracker.motion.corpus import evaluation_group_of_clip
+
+    clips = spread_indices(library.clip_count, clip_count)
+    max_frames = int(library.clip_frame_count.numpy()[clips].max())
+    env = TrackingEnv(evaluation_config(train_env.config, len(clips), max_frames=max_frames, noise_level=noise_level),
+                      library, device=str(train_env.device))
+
+    groups: dict[str, list[int]] = {}
+    for position, clip in enumerate(clips):
+        groups.setdefault(evaluation_group_of_clip(library.clip_names[clip]), []).append(position)
+
+    def run(prefix: str, policy: Policy) -> dict[str, float]:
+        metrics = sweep(env, clips, policy)
+        summary = summarize(metrics)
+        tracked = sum(m.frames_tracked for m in metrics) / sum(m.frame_count for m in metrics)
+        out = {f"{prefix}/success_rate": summary.success_rate, f"{prefix}/mpkpe_mm": summary.mpkpe_mm,
+               f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist,
+               f"{prefix}/mpkpe_local_mm": summary.mpkpe_local_mm, f"{prefix}/frames_tracked": tracked,
+               f"{prefix}/root_drift_m": sum(m.root_drift_m for m in metrics) / len(metrics)}
+        if len(groups) > 1:  # the time-to-quality curve of each evaluation group
+            for group, positions in groups.items():
+                part = summarize([metrics[i] for i in positions])
+                key = group.replace(" ", "_")
+                out[f"{prefix}_{key}/success_rate"] = part.success_rate
+                out[f"{prefix}_{key}/mpkpe_mm"] = part.mpkpe_mm
+        return out
+
+    return run
