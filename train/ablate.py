@@ -216,7 +216,7 @@ def main(args: Args, student_flags: list[str]) -> list[dict]:
         return []
     checkpoints = [run_dir / "checkpoint.pt" for run_dir in run_dirs]
     if args.ema:
-        from unitracker.learn.checkpoint import strip_checkpoint
+        from unitracker.learn.shipping import strip_checkpoint
 
         checkpoints = [strip_checkpoint(path, path.with_name("ema.pt"), ema=True) for path in checkpoints]
     out = args.out_dir / args.sweep

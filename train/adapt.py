@@ -45,7 +45,7 @@ import warp as wp
 from unitracker import checks
 from unitracker.env import NOISE_LEVELS, TrackingEnv, student_env_config
 from unitracker.learn.average import WeightAverage
-from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.checkpoint import adapt_layout, load_checkpoint, load_student, plain, save_checkpoint
 from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
@@ -53,7 +53,6 @@ from unitracker.learn.ppo import PPOConfig
 from unitracker.learn.residual import (
     ResidualConfig,
     ResidualPolicy,
-    adapt_layout,
     residual_ppo,
     residual_update,
     student_record,
@@ -65,8 +64,6 @@ from unitracker.learn.runs import (
     announce_run_dir,
     budget_exhausted,
     perf_scalars,
-    load_student,
-    plain,
     prepare_run_dir,
     rank_checkpoint,
     progress,

@@ -403,7 +403,7 @@ def measure_ppo(args: Args, world_count: int, library) -> dict:
     from unitracker.learn.checkpoint import load_checkpoint
     from unitracker.learn.models import ActorCritic
     from unitracker.learn.ppo import PPO
-    from unitracker.learn.runs import teacher_layout
+    from unitracker.learn.checkpoint import teacher_layout
 
     device = wp.get_device(args.device)
     config = teacher_env_config(world_count)

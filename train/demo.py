@@ -80,7 +80,7 @@ def shipped_checkpoint() -> Path:
 
 def is_deployable(checkpoint: Path) -> bool:
     """Whether the checkpoint acts on deployable observations (a student or an adapted student)."""
-    from unitracker.eval.policies import checkpoint_kind
+    from unitracker.learn.checkpoint import checkpoint_kind
 
     return checkpoint_kind(checkpoint) != "teacher"
 

@@ -111,7 +111,8 @@ def main(args: Args) -> None:
     checks.require_file("module", args.module)
     checks.require_writable_file("out", args.out)
     from unitracker import robot
-    from unitracker.env.config import student_env_config, trained_env_config
+    from unitracker.env.config import student_env_config
+    from unitracker.learn.checkpoint import trained_env_config
     from unitracker.export.onnx import (
         OutputJoints,
         contract_from_env_config,
@@ -135,7 +136,7 @@ def main(args: Args) -> None:
         )
     contract = contract_from_env_config(config)
     if args.checkpoint is not None:
-        from unitracker.eval.policies import load_deployable
+        from unitracker.learn.checkpoint import load_deployable
 
         try:
             policy = load_deployable(args.checkpoint, config.obs_layout, "cpu")

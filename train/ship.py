@@ -26,7 +26,7 @@ from pathlib import Path
 import tyro
 
 from unitracker import checks
-from unitracker.learn.checkpoint import average_checkpoints, strip_checkpoint
+from unitracker.learn.shipping import average_checkpoints, strip_checkpoint
 
 
 @dataclass(frozen=True)

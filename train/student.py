@@ -37,7 +37,7 @@ import warp as wp
 
 from unitracker import checks
 from unitracker.env import NOISE_LEVELS, TrackingEnv, student_env_config
-from unitracker.learn.checkpoint import keep_checkpoint, load_checkpoint, save_checkpoint
+from unitracker.learn.checkpoint import load_checkpoint, load_teacher, plain, save_checkpoint, student_layout
 from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.cvae import CVAEConfig
 from unitracker.learn.dagger import DAgger, DAggerConfig
@@ -48,14 +48,12 @@ from unitracker.learn.runs import (
     RolloutTally,
     announce_run_dir,
     budget_exhausted,
+    keep_checkpoint,
     perf_scalars,
-    load_teacher,
-    plain,
     prepare_run_dir,
     rank_checkpoint,
     progress,
     start_process,
-    student_layout,
     train_iteration,
 )
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network

@@ -28,7 +28,7 @@ import warp as wp
 
 from unitracker import checks
 from unitracker.env import RewardConfig, TrackingEnv, teacher_env_config
-from unitracker.learn.checkpoint import load_checkpoint, save_checkpoint
+from unitracker.learn.checkpoint import load_checkpoint, plain, save_checkpoint, teacher_layout
 from unitracker.learn.console import iteration_line, print_line
 from unitracker.learn.curriculum import Curriculum
 from unitracker.learn.distributed import RankZeroLogger
@@ -41,12 +41,10 @@ from unitracker.learn.runs import (
     budget_exhausted,
     perf_scalars,
     announce_run_dir,
-    plain,
     prepare_run_dir,
     rank_checkpoint,
     progress,
     start_process,
-    teacher_layout,
     train_iteration,
 )
 from unitracker.motion.dataset import DatasetConfig, Split, default_dataset

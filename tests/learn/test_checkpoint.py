@@ -11,7 +11,9 @@ import torch
 from state_compare import assert_states_equal
 from target_env import SMALL_PPO, TargetEnv, make_learner
 from unitracker.learn import CheckpointMismatchError, load_checkpoint, save_checkpoint
-from unitracker.learn.checkpoint import average_checkpoints, keep_checkpoint, strip_checkpoint
+from unitracker.learn.checkpoint import read_checkpoint
+from unitracker.learn.runs import keep_checkpoint
+from unitracker.learn.shipping import average_checkpoints, strip_checkpoint
 
 ENV_COUNT = 32
 LAYOUT = {"obs_layout": "teacher:x,error;critic:x,error,phase", "joint_order": "sha256:0123abcd"}
@@ -197,7 +199,7 @@ def test_normalisers_inside_a_network_are_neither_halved_nor_averaged(tmp_path):
     variance of 1e6 would overflow it) and come from the last checkpoint when averaged; its weights do not."""
     weights = [torch.randn(2, 3, generator=torch.Generator().manual_seed(seed)) for seed in range(2)]
     paths = [_adapted_like(tmp_path / f"{it}.pt", it, w, 4096 * 24.0 * it) for it, w in zip((100, 200), weights)]
-    last = torch.load(paths[-1], weights_only=True)["learner"]["actor_critic"]
+    last = read_checkpoint(paths[-1])["learner"]["actor_critic"]
     half = load_checkpoint(strip_checkpoint(paths[-1], tmp_path / "half.pt", half=True), layout=LAYOUT)
     network = half.learner["actor_critic"]
     assert network["residual.0.weight"].dtype == torch.float16

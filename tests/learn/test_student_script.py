@@ -13,7 +13,7 @@ from state_compare import assert_states_equal
 from unitracker import robot
 from unitracker.env import EnvConfig
 from unitracker.learn import PPO, ActorCritic, ActorCriticConfig, PPOConfig, load_checkpoint, save_checkpoint
-from unitracker.learn.runs import load_student, plain, teacher_layout
+from unitracker.learn.checkpoint import load_student, plain, read_checkpoint, teacher_layout
 
 TINY = ["--device", "cpu", "--env-count", "4", "--families", "idle_sway", "--seed-count", "1", "--save-every", "1",
         "--eval-clips", "1", "--dagger.steps-per-env", "8", "--dagger.epoch-count", "2",
@@ -65,7 +65,7 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
 
     checkpoint_path = run_dir / "checkpoint.pt"
-    raw = torch.load(checkpoint_path, weights_only=True)
+    raw = read_checkpoint(checkpoint_path)
     assert raw["iteration"] == 2 and raw["layout"]["arch"] == "cvae"
     assert {"env", "teacher_digest"} <= raw["extra"].keys() and "sampler" in raw["extra"]["env"]
     assert raw["learner"]["update_count"] == 2
@@ -82,11 +82,11 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert torch.equal(action, student(student_obs))
 
     # Shipped without the encoder (deployment does not read it): the same deployed actions, a smaller file.
-    from unitracker.learn.checkpoint import strip_checkpoint
+    from unitracker.learn.shipping import strip_checkpoint
     from unitracker.learn.cvae import CVAE
 
     shipped = strip_checkpoint(checkpoint_path, tmp_path / "shipped.pt", drop_network=CVAE.training_only)
-    assert not any(k.startswith("encoder.") for k in torch.load(shipped, weights_only=True)["learner"]["network"])
+    assert not any(k.startswith("encoder.") for k in read_checkpoint(shipped)["learner"]["network"])
     obs_layout = EnvConfig().obs_layout
     assert torch.equal(load_student(shipped, obs_layout, "cpu")(student_obs), action)
     halved = strip_checkpoint(checkpoint_path, tmp_path / "half.pt", drop_network=CVAE.training_only, half=True)
@@ -96,21 +96,21 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     assert sorted(p.name for p in (run_dir / "kept").iterdir()) == ["1.pt", "2.pt"]
     run_train("ship.py", str(checkpoint_path), str(tmp_path / "avg.pt"), "--deployable", "--average",
               str(run_dir / "kept" / "1.pt"))
-    first_weights = torch.load(run_dir / "kept" / "1.pt", weights_only=True)["learner"]["network"]
-    averaged_weights = torch.load(tmp_path / "avg.pt", weights_only=True)["learner"]["network"]
+    first_weights = read_checkpoint(run_dir / "kept" / "1.pt")["learner"]["network"]
+    averaged_weights = read_checkpoint(tmp_path / "avg.pt")["learner"]["network"]
     name = "decoder.0.weight"
     assert torch.allclose(averaged_weights[name], (first_weights[name] + network_after_two[name]) / 2, atol=1e-7)
     assert torch.isfinite(load_student(tmp_path / "avg.pt", obs_layout, "cpu")(student_obs)).all()
     # The moving average training kept (train/ship.py --ema): the mean of the two iterates at decay 0.5.
     run_train("ship.py", str(checkpoint_path), str(tmp_path / "ema.pt"), "--deployable", "--ema")
-    ema = torch.load(tmp_path / "ema.pt", weights_only=True)
+    ema = read_checkpoint(tmp_path / "ema.pt")
     assert ema["extra"]["ema"] == {"decay": 0.5, "count": 2}
     assert torch.allclose(ema["learner"]["network"][name], averaged_weights[name], atol=1e-6)
     assert not any(k.startswith("encoder.") for k in ema["learner"]["network"])
     assert torch.isfinite(load_student(tmp_path / "ema.pt", obs_layout, "cpu")(student_obs)).all()
     with pytest.raises(ValueError, match="no moving average"):
         strip_checkpoint(shipped, tmp_path / "none.pt", ema=True)
-    broken = torch.load(shipped, weights_only=True)
+    broken = read_checkpoint(shipped)
     del broken["learner"]["network"]["decoder.0.weight"]
     torch.save(broken, tmp_path / "broken.pt")
     with pytest.raises(KeyError, match="decoder.0.weight"):
@@ -123,7 +123,7 @@ def test_student_script_trains_evaluates_and_resumes(tmp_path, teacher_module):
     resumed = run_train("student.py", *TINY, *TINY_CVAE, "--teacher", str(teacher), "--run-dir", str(run_dir),
                         "--iterations", "3", "--eval-every", "0", "--resume", str(checkpoint_path))
     assert "resumed" in resumed.stdout and "at iteration 2" in resumed.stdout
-    raw = torch.load(checkpoint_path, weights_only=True)
+    raw = read_checkpoint(checkpoint_path)
     assert raw["iteration"] == 3 and raw["learner"]["update_count"] == 3
     assert not torch.equal(raw["learner"]["network"]["decoder.0.weight"], network_after_two["decoder.0.weight"])
 
@@ -136,13 +136,13 @@ def test_two_gloo_ranks_resume_each_from_its_own_checkpoint(tmp_path, teacher_mo
     flags = [*TINY, "--arch", "mlp", "--mlp.hidden-dims", "32", "--teacher", str(teacher), "--run-dir", str(run_dir),
              "--eval-every", "0"]
     run_train("student.py", *flags, "--iterations", "1", processes=2, timeout=600)
-    first = [torch.load(run_dir / name, weights_only=True) for name in ("checkpoint.pt", "checkpoint.rank1.pt")]
+    first = [read_checkpoint(run_dir / name) for name in ("checkpoint.pt", "checkpoint.rank1.pt")]
     seeds = [state["extra"]["env"]["sampler"]["config"]["seed"] for state in first]
     assert seeds[0] != seeds[1]
     resumed = run_train("student.py", *flags, "--iterations", "2", "--resume", str(run_dir / "checkpoint.pt"),
                         processes=2, timeout=600)
     assert "at iteration 1" in resumed.stdout
-    rank0, rank1 = (torch.load(run_dir / name, weights_only=True) for name in ("checkpoint.pt", "checkpoint.rank1.pt"))
+    rank0, rank1 = (read_checkpoint(run_dir / name) for name in ("checkpoint.pt", "checkpoint.rank1.pt"))
     assert rank0["iteration"] == rank1["iteration"] == 2
     for key, value in rank0["learner"]["network"].items():
         assert torch.equal(value, rank1["learner"]["network"][key]), key
@@ -165,8 +165,8 @@ def test_a_resumed_run_continues_bitwise(tmp_path, teacher_module, student_modul
     student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "b"), "--iterations", "1"))
     student_module.main(parse(student_module, *flags, "--run-dir", str(tmp_path / "b"), "--iterations", "2",
                               "--resume", str(tmp_path / "b" / "checkpoint.pt")))
-    a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
-    b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)
+    a = read_checkpoint(tmp_path / "a" / "checkpoint.pt")
+    b = read_checkpoint(tmp_path / "b" / "checkpoint.pt")
     assert a["iteration"] == b["iteration"] == 2
     assert_states_equal(a["learner"], b["learner"], "learner")
     assert_states_equal(a["extra"], b["extra"], "extra")
@@ -179,7 +179,7 @@ def test_the_mlp_baseline_runs(tmp_path, teacher_module, student_module):
     student_module.main(parse(student_module, *TINY, "--arch", "mlp", "--mlp.hidden-dims", "32", "--future-count",
                               "1", "--teacher", str(teacher), "--run-dir", str(run_dir), "--iterations", "1",
                               "--eval-every", "0"))
-    raw = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    raw = read_checkpoint(run_dir / "checkpoint.pt")
     layout = json.loads(raw["layout"]["obs"])
     assert raw["layout"]["arch"] == "mlp" and layout["future_count"] == 1
     assert raw["learner"]["network"]["mlp.0.weight"].shape[1] == layout["student"]

@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from unitracker.learn.checkpoint import read_checkpoint
+
 REPO = Path(__file__).resolve().parents[2]
 TINY_STUDENT = ["--teacher", str(REPO / "checkpoints" / "teacher.pt"), "--env-count", "2", "--eval-every", "0",
                 "--dagger.steps-per-env", "4", "--dagger.epoch-count", "1", "--dagger.mini-batch-count", "1",
@@ -87,8 +89,8 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
     assert "moving averages" in (tmp_path / "out" / "arch" / "table.md").read_text()
     for value in ("cvae", "mlp"):
         run = tmp_path / "runs" / "arch" / value
-        last = torch.load(run / "checkpoint.pt", weights_only=False)["learner"]["network"]
-        average = torch.load(run / "ema.pt", weights_only=False)["learner"]["network"]
+        last = read_checkpoint(run / "checkpoint.pt")["learner"]["network"]
+        average = read_checkpoint(run / "ema.pt")["learner"]["network"]
         assert any(not torch.equal(last[name], average[name]) for name in average)
 
 

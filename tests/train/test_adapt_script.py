@@ -16,9 +16,9 @@ from scripts import run_train
 from state_compare import assert_states_equal
 from unitracker.env import EnvConfig
 from unitracker.learn import DAgger, save_checkpoint
-from unitracker.learn.checkpoint import strip_checkpoint
-from unitracker.learn.residual import adapt_layout, load_adapted, student_digest
-from unitracker.learn.runs import load_student, plain, student_layout
+from unitracker.learn.checkpoint import adapt_layout, load_adapted, load_student, plain, read_checkpoint, student_layout
+from unitracker.learn.residual import student_digest
+from unitracker.learn.shipping import strip_checkpoint
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
 from unitracker.motion.dataset import Dataset
 
@@ -69,7 +69,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     assert config["env"]["randomization"]["dynamics"] and config["env"]["penalty_scale"] == 1.0
     assert list((split / "tensorboard").glob("events.out.tfevents.*"))
 
-    raw = torch.load(split / "checkpoint.pt", weights_only=True)
+    raw = read_checkpoint(split / "checkpoint.pt")
     assert raw["iteration"] == 1 and raw["layout"]["adapt"] == "residual" and raw["learner"]["update_count"] == 1
     assert not any(key.startswith("student") for key in raw["learner"]["actor_critic"])
     student = load_student(student_checkpoint, LAYOUT, "cpu")
@@ -98,8 +98,8 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     straight = tmp_path / "straight"
     adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--student", str(student_checkpoint), "--run-dir",
                                                         str(straight), "--iterations", "2", "--eval-every", "0"]))
-    a = torch.load(straight / "checkpoint.pt", weights_only=True)
-    b = torch.load(split / "checkpoint.pt", weights_only=True)
+    a = read_checkpoint(straight / "checkpoint.pt")
+    b = read_checkpoint(split / "checkpoint.pt")
     assert a["iteration"] == b["iteration"] == 2 and b["learner"]["update_count"] == 2
     assert_states_equal(a["learner"], b["learner"], "learner")
     assert_states_equal(a["extra"]["env"], b["extra"]["env"], "env")
@@ -120,7 +120,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
 
     with pytest.raises(SystemExit, match="another student"):
         other = tmp_path / "other_student.pt"
-        state = torch.load(student_checkpoint, weights_only=True)
+        state = read_checkpoint(student_checkpoint)
         state["learner"]["network"]["mlp.0.bias"] += 1.0
         torch.save(state, other)
         adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--student", str(other), "--run-dir",
@@ -132,7 +132,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     scratch = tmp_path / "scratch"
     adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--from-scratch", "--run-dir", str(scratch),
                                                         "--iterations", "1", "--eval-every", "0"]))
-    raw = torch.load(scratch / "checkpoint.pt", weights_only=True)
+    raw = read_checkpoint(scratch / "checkpoint.pt")
     assert raw["layout"] == adapt_layout(LAYOUT, from_scratch=True) and raw["extra"]["student"] is None
     # From scratch the penalties start at the curriculum's scale; adaptation keeps them at full scale.
     assert raw["extra"]["penalty_scale"] < 1.0 and b["extra"]["penalty_scale"] == 1.0

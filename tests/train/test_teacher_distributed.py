@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from scripts import run_train
-from unitracker.learn.checkpoint import load_checkpoint
+from unitracker.learn.checkpoint import load_checkpoint, read_checkpoint
 
 TINY = ["--device", "cpu", "--env-count", "4", "--iterations", "2", "--eval-every", "0", "--seed-count", "2",
         "--save-every", "1000", "--ppo.steps-per-env", "8", "--ppo.mini-batch-count", "2", "--ppo.epoch-count", "2",
@@ -28,5 +28,5 @@ def test_two_gloo_ranks_train_identical_networks_on_different_envs(tmp_path):
 
 
 def _load(path: Path):
-    layout = torch.load(path, map_location="cpu", weights_only=True)["layout"]
+    layout = read_checkpoint(path)["layout"]
     return load_checkpoint(path, layout=layout, restore_global_rng=False)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from unitracker.learn.checkpoint import load_checkpoint
+from unitracker.learn.checkpoint import load_checkpoint, read_checkpoint
 
 
 
@@ -27,7 +27,7 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     module.main(_args(module, tmp_path / "resumed", 3, resume=first))
 
     def learner(run: str):
-        env_layout = torch.load(tmp_path / run / "checkpoint.pt", weights_only=True)["layout"]
+        env_layout = read_checkpoint(tmp_path / run / "checkpoint.pt")["layout"]
         return load_checkpoint(tmp_path / run / "checkpoint.pt", layout=env_layout, restore_global_rng=False)
 
     straight, resumed = learner("straight"), learner("resumed")
@@ -56,8 +56,8 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
 
     # Stripped for shipping: loads as the same teacher, is smaller, and holds nothing to resume from.
     from unitracker.kernels.observations import ObsLayout
-    from unitracker.learn.checkpoint import strip_checkpoint
-    from unitracker.learn.runs import load_teacher
+    from unitracker.learn.checkpoint import load_teacher
+    from unitracker.learn.shipping import strip_checkpoint
 
     full = tmp_path / "straight" / "checkpoint.pt"
     shipped = strip_checkpoint(full, tmp_path / "shipped" / "teacher.pt")

@@ -7,7 +7,6 @@ copies (:func:`teacher_env_config`, :func:`student_env_config`); nothing rewrite
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 
 from unitracker import robot
@@ -26,7 +25,6 @@ __all__ = [
     "TerminationConfig",
     "student_env_config",
     "teacher_env_config",
-    "trained_env_config",
 ]
 
 
@@ -203,24 +201,4 @@ def student_env_config(env_count: int, *, noise_level: int = 0, **sim_overrides)
         obs=dataclasses.replace(base.obs, noise_level=noise_level),
         randomization=dataclasses.replace(base.randomization, dynamics=True, delay=True),
         penalty_scale=1.0,
-    )
-
-
-def trained_env_config(base: EnvConfig, checkpoint: str | os.PathLike) -> EnvConfig:
-    """``base`` with the settings a checkpoint's policy was trained with that decide what it observes and what its
-    actions do: the history and future windows, the PD gain scale, the action clip and scale. The rest (rewards,
-    randomisation, sampling) reaches neither a deterministic evaluation nor an exported policy's contract."""
-    from unitracker.learn.checkpoint import CheckpointError, read_checkpoint
-
-    try:
-        env = read_checkpoint(checkpoint)["config"]["env"]
-    except (KeyError, TypeError):
-        raise CheckpointError(f"{checkpoint} holds no env config (not written by a training script)") from None
-    return dataclasses.replace(
-        base,
-        obs=dataclasses.replace(base.obs, history_length=env["obs"]["history_length"]),
-        reference=dataclasses.replace(base.reference, future_count=env["reference"]["future_count"]),
-        sim=dataclasses.replace(base.sim, gain_scale=env["sim"]["gain_scale"]),
-        action=dataclasses.replace(base.action, clip=env["action"]["clip"],
-                                   scale_multiplier=env["action"]["scale_multiplier"]),
     )

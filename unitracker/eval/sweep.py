@@ -46,7 +46,7 @@ def evaluation_env(library, env_count: int, *, device: str, checkpoint=None, gai
     (:func:`evaluation_config`, episodes as long as its longest clip) with the teacher's settings at ``gain_scale``
     (default: the config's), or those a ``checkpoint`` was trained with (its windows, gains and action scale)."""
     from unitracker.env import TrackingEnv, teacher_env_config
-    from unitracker.env.config import trained_env_config
+    from unitracker.learn.checkpoint import trained_env_config
 
     base = teacher_env_config(env_count) if gain_scale is None else teacher_env_config(env_count, gain_scale=gain_scale)
     if checkpoint is not None:

@@ -1,4 +1,4 @@
-"""Atomic training checkpoints that hold everything needed to resume bitwise, and refuse a foreign layout.
+"""Checkpoints: the one home of their file format, their kinds, layouts and readers.
 
 A checkpoint is one ``torch.save`` file holding::
 
@@ -8,7 +8,8 @@ A checkpoint is one ``torch.save`` file holding::
 ``learner`` is the learner's own state (for :class:`~unitracker.learn.ppo.PPO`: networks, optimiser moments,
 normalisers, its generator, learning rate); ``rng`` the global generators (torch CPU, every initialised CUDA device,
 NumPy's legacy global state), restored on load for code outside the learner that draws from them; ``config`` the
-run's configuration as plain data; ``extra`` whatever else the caller must resume (sampler, curriculum, env state).
+run's configuration as plain data (:func:`plain`); ``extra`` whatever else the caller must resume (sampler,
+curriculum, env state).
 
 Safety: the file is written atomically (:func:`unitracker.fileio.write_atomic`: a temporary file beside the target,
 fsynced, then ``os.replace``), so an interrupted save leaves the previous checkpoint intact, and the next save removes
@@ -21,8 +22,10 @@ and the problem.
 
 Layout: the caller describes what the networks' inputs and outputs mean (observation layout, joint order), as a
 string or a mapping of strings; loading with a different description raises :class:`CheckpointMismatchError`
-naming the entries that differ, or the kinds (:class:`CheckpointKind`: teacher, student, adapted) when a checkpoint
-of one script is given to another.
+naming the entries that differ. The training scripts write three kinds (:class:`CheckpointKind`), each with its
+layout (:func:`teacher_layout`, :func:`student_layout`, :func:`adapt_layout`) and its reader (:func:`load_teacher`,
+:func:`load_student`, :func:`load_adapted`); a checkpoint of one kind given where another is needed is refused naming
+both. :func:`trained_env_config` reads the env settings a policy was trained with.
 """
 
 from __future__ import annotations
@@ -33,7 +36,6 @@ import hashlib
 import json
 import os
 import pickle
-import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -41,12 +43,33 @@ from typing import Any
 import numpy as np
 import torch
 
+from unitracker import robot
 from unitracker.fileio import resolve_latest, write_atomic
-from unitracker.learn.normalizer import ObsNormalizer
 
-__all__ = ["INFERENCE_EXTRA", "INFERENCE_LEARNER", "Checkpoint", "CheckpointError", "CheckpointKind",
-           "CheckpointMismatchError", "average_checkpoints", "keep_checkpoint", "layout_digest", "layout_kind",
-           "load_checkpoint", "read_checkpoint", "save_checkpoint", "strip_checkpoint"]
+__all__ = [
+    "Checkpoint",
+    "CheckpointError",
+    "CheckpointKind",
+    "CheckpointMismatchError",
+    "adapt_layout",
+    "checkpoint_kind",
+    "from_plain",
+    "layout_digest",
+    "layout_kind",
+    "load_adapted",
+    "load_checkpoint",
+    "load_deployable",
+    "load_student",
+    "load_teacher",
+    "open_checkpoint",
+    "plain",
+    "read_checkpoint",
+    "save_checkpoint",
+    "student_layout",
+    "teacher_layout",
+    "trained_dataset",
+    "trained_env_config",
+]
 
 _FORMAT = 1
 _NUMPY_TAG = "__numpy__"
@@ -64,8 +87,8 @@ class CheckpointMismatchError(CheckpointError):
     """A checkpoint was written for another observation layout, joint order or script than the one loading it."""
 
 
-class CheckpointKind(enum.Enum):
-    """Which training script wrote a checkpoint, read from its layout."""
+class CheckpointKind(enum.StrEnum):
+    """Which training script wrote a checkpoint, read from its layout (:func:`layout_kind`)."""
 
     TEACHER = "teacher"
     """``train/teacher.py``: a PPO actor-critic on the oracle observation."""
@@ -84,8 +107,10 @@ class CheckpointKind(enum.Enum):
 
 
 def layout_kind(layout: Mapping[str, str]) -> CheckpointKind | None:
-    """The kind of a checkpoint layout (:func:`unitracker.learn.runs.teacher_layout`, ``student_layout``,
-    :func:`unitracker.learn.residual.adapt_layout`), or None for a layout of none of the scripts."""
+    """The kind of a checkpoint layout (:func:`teacher_layout`, :func:`student_layout`, :func:`adapt_layout`), or
+    None for a layout of none of the scripts. Layouts name no kind outright (their digests are those of the
+    checkpoints already written): an adapted layout has ``adapt``, a student's ``arch``, a teacher's
+    ``actor_obs: teacher``."""
     if "adapt" in layout:
         return CheckpointKind.ADAPTED
     if "arch" in layout:
@@ -231,155 +256,223 @@ def load_checkpoint(path: str | os.PathLike, *, layout: Layout, restore_global_r
                                       "joint order or architecture); differing entries:\n" + "\n".join(lines))
     if restore_global_rng:
         _set_global_rng_state(state["rng"])
+    return _decoded(path, state)
+
+
+def open_checkpoint(path: str | os.PathLike, *, kind: CheckpointKind | None = None) -> Checkpoint:
+    """A checkpoint of whatever layout, decoded (NumPy arrays restored); the global generators are left alone.
+
+    For code that copies a checkpoint whatever it holds (:mod:`unitracker.learn.shipping`); a policy loads through
+    :func:`load_checkpoint`, which checks the layout.
+    """
+    state = read_checkpoint(path, kind=kind)
+    return _decoded(resolve_latest(path), state)
+
+
+def _decoded(path: Path, state: Mapping[str, Any]) -> Checkpoint:
     return Checkpoint(path=path, iteration=int(state["iteration"]), learner=_decode(state["learner"]),
-                      config=_decode(state["config"]),
-                      layout=dict(state["layout"]), extra=_decode(state["extra"]))
+                      config=_decode(state["config"]), layout=dict(state["layout"]), extra=_decode(state["extra"]))
 
 
-INFERENCE_LEARNER = ("actor_critic", "network", "normalizers")
-"""Learner entries a policy needs to act: the networks (PPO's ``actor_critic``, DAgger's ``network``) and the
-observation normalisers."""
-INFERENCE_EXTRA = ("student", "teacher_digest", "averaged_iterations", "ema")
-"""Extra entries a policy needs to act or be identified: an adapted policy's frozen student, a student's teacher, the
-iterations an averaged policy's weights come from, the decay and length of a moving average shipped instead of the
-weights."""
-_NETWORKS = ("actor_critic", "network")
+# Plain data -------------------------------------------------------------------------------------------------------
 
 
-def keep_checkpoint(path: str | os.PathLike, iteration: int) -> Path:
-    """Keep the checkpoint of ``iteration`` at ``path`` as ``<its directory>/kept/<iteration>.pt`` beside the latest.
-
-    A hard link where the file system allows it (no copy; the next :func:`save_checkpoint` replaces ``path`` with a new
-    file and leaves the kept one alone), else a copy. Returns the kept file's path.
-    """
-    path = Path(path)
-    kept = path.parent / "kept" / f"{iteration}.pt"
-    kept.parent.mkdir(exist_ok=True)
-    kept.unlink(missing_ok=True)
-    try:
-        os.link(path, kept)
-    except OSError:
-        shutil.copyfile(path, kept)
-    return kept
+def plain(value: Any) -> Any:
+    """A configuration as plain data (dicts, lists, scalars, strings) for JSON files and checkpoints."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, enum.Enum):
+        return value.value
+    return value
 
 
-def strip_checkpoint(source: str | os.PathLike, target: str | os.PathLike, *,
-                     drop_network: tuple[str, ...] = (), half: bool = False, ema: bool = False) -> Path:
-    """Write a copy of a checkpoint that holds only what its policy needs to act, to ship or to commit.
-
-    The optimiser moments, episode buffers, generators and env state go (a stripped checkpoint is not resumable);
-    the iteration, config and layout stay, so every loader of the full checkpoint loads the stripped one.
-
-    Args:
-        drop_network: Name prefixes of ``learner["network"]`` entries to leave out as well (a CVAE student's
-            ``training_only`` encoder: its deployable loader accepts their absence).
-        half: Store the networks' floating-point weights as float16 (half the file; ``load_state_dict`` casts them
-            back to the module's float32, so the policy acts with weights rounded to 11 significant bits). The
-            normalisers keep their precision, also those inside a network (an adapted policy's).
-        ema: Ship the moving average of the weights kept in training (a student's, ``DAggerConfig.ema_decay``; an
-            adapted policy's decoder, ``train/adapt.py --ema-decay``) in their place, with ``extra["ema"]`` holding
-            its decay and the updates averaged.
-
-    Raises:
-        ValueError: if ``source`` is not a checkpoint of this format, or holds no networks, or (with ``ema``) no
-            moving average.
-    """
-    source = Path(source)
-    state = _read(source)
-    if ema:
-        average = state["learner"].get("ema")
-        if average is None:
-            raise ValueError(f"{source} keeps no moving average of its weights (train with --dagger.ema-decay, "
-                             "or train/adapt.py --ema-decay)")
-        key = next(key for key in _NETWORKS if key in state["learner"])
-        network = dict(state["learner"][key], **average["weights"])  # the average may cover part of the network
-        state = dict(state, learner=dict(state["learner"], **{key: network}),
-                     extra=dict(state["extra"], ema={"decay": average["decay"], "count": average["count"]}))
-    return _write_inference(state, source, target, drop_network, half)
-
-
-def average_checkpoints(sources: list[str | os.PathLike], target: str | os.PathLike, *,
-                        drop_network: tuple[str, ...] = (), half: bool = False) -> Path:
-    """Write a stripped checkpoint (as :func:`strip_checkpoint`) whose networks are the mean of several checkpoints'.
-
-    Weight averaging over checkpoints of one run some iterations apart, as in stochastic weight averaging: late in
-    training, single checkpoints a few iterations apart can differ by several clips of success while the loss barely
-    moves, and their mean is a point between them that is often better than each (measured in
-    ``docs/results/README.md``). Every floating-point network weight is averaged (in float64, then cast back; one
-    source comes back unchanged); the normalisers (also those inside a network), iteration, config and extra come
-    from the last source, and
-    ``extra["averaged_iterations"]`` lists the sources' iterations.
-
-    Raises:
-        ValueError: if no source is given, a source is not a checkpoint, or the sources' networks differ in names,
-            shapes or non-float entries, or their frozen student or teacher differ.
-        CheckpointMismatchError: if the sources were written for different layouts.
-    """
-    sources = [Path(source) for source in sources]
-    if not sources:
-        raise ValueError("average_checkpoints needs at least one checkpoint")
-    states = [_read(source) for source in sources]
-    last = states[-1]
-    for source, state in zip(sources[:-1], states[:-1]):
-        if state["layout_digest"] != last["layout_digest"]:
-            raise CheckpointMismatchError(f"{source} and {sources[-1]} were written for different layouts")
-        if _frozen(state) != _frozen(last):
-            raise ValueError(f"{source} and {sources[-1]} come from different teachers or frozen students: not "
-                             "checkpoints of one run")
-    learner = dict(last["learner"])
-    for key in _NETWORKS:
-        if key not in learner:
+def from_plain(cls: type, values: Mapping[str, Any]) -> Any:
+    """The frozen config dataclass ``cls`` from its :func:`plain` data: lists back to tuples, enum values back to
+    enums (fields whose default is an enum). Keys that are not fields of ``cls`` are ignored, missing fields keep
+    their defaults, so a config written before a field was added or removed still loads."""
+    kwargs = {}
+    for field in dataclasses.fields(cls):
+        if field.name not in values:
             continue
-        networks = [state["learner"].get(key) or {} for state in states]
-        if any(network.keys() != learner[key].keys() for network in networks):
-            raise ValueError(f"the checkpoints' {key} hold different entries: not one architecture")
-        averaged = {}
-        for name, value in learner[key].items():
-            if any(network[name].shape != value.shape for network in networks):
-                raise ValueError(f"the checkpoints' {key} differ at {name!r}: not one architecture")
-            if value.is_floating_point() and not _is_statistic(name):
-                mean = sum(network[name].double() for network in networks) / len(networks)
-                averaged[name] = mean.to(value.dtype)
-            elif _is_statistic(name) or all(torch.equal(network[name], value) for network in networks):
-                averaged[name] = value
-            else:
-                raise ValueError(f"the checkpoints' {key} differ in the non-float entry {name!r}")
-        learner[key] = averaged
-    state = dict(last, learner=learner,
-                 extra=dict(last["extra"], averaged_iterations=[int(state["iteration"]) for state in states]))
-    return _write_inference(state, sources[-1], target, drop_network, half)
+        value = values[field.name]
+        if isinstance(field.default, enum.Enum):
+            value = type(field.default)(value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[field.name] = value
+    return cls(**kwargs)
 
 
-def _read(source: Path) -> dict[str, Any]:
-    return read_checkpoint(source)
+# Layouts of the three kinds ---------------------------------------------------------------------------------------
 
 
-def _write_inference(state: dict[str, Any], source: Path, target: str | os.PathLike,
-                     drop_network: tuple[str, ...], half: bool) -> Path:
-    learner = {key: value for key, value in state["learner"].items() if key in INFERENCE_LEARNER}
-    if drop_network and "network" in learner:
-        learner["network"] = {k: v for k, v in learner["network"].items() if not k.startswith(drop_network)}
-    if half:
-        for key in _NETWORKS:
-            if key in learner:
-                learner[key] = {k: v.half() if v.is_floating_point() and not _is_statistic(k) else v
-                                for k, v in learner[key].items()}
-    if not learner.keys() - {"normalizers"}:
-        raise ValueError(f"{source} holds no networks (learner entries {sorted(state['learner'])})")
-    return save_checkpoint(target, iteration=state["iteration"], learner=learner,
-                           layout=state["layout"], config=_decode(state["config"]),
-                           extra={k: v for k, v in _decode(state["extra"]).items() if k in INFERENCE_EXTRA})
+def teacher_layout(obs_layout) -> dict[str, str]:
+    """What a teacher checkpoint's inputs and outputs mean (its oracle and critic observations; the student's
+    history and future windows do not enter them, so students of any window can load the same teacher)."""
+    sizes = {"teacher": obs_layout.teacher_size, "critic": obs_layout.critic_size,
+             "body_count": obs_layout.body_count, "joint_count": obs_layout.joint_count}
+    return {"obs": json.dumps(sizes, sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
+            "actor_obs": "teacher", "critic_obs": "critic"}
 
 
-def _is_statistic(name: str) -> bool:
-    """Whether a network entry is a normaliser's statistic (an adapted policy keeps its normalisers in its module)."""
-    return name.rsplit(".", 1)[-1] in ObsNormalizer.STATISTICS
+def student_layout(obs_layout, arch) -> dict[str, str]:
+    """What a student checkpoint's inputs and outputs mean (all windows included: they shape its input)."""
+    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
+            "arch": arch.value, "teacher_obs": "teacher", "student_obs": "student"}
 
 
-def _frozen(state: dict[str, Any]) -> tuple[Any, Any]:
-    """What a checkpoint's policy was trained from: its teacher's digest and its frozen student's digest (or None)."""
-    student = state["extra"].get("student")
-    return state["extra"].get("teacher_digest"), None if student is None else student["digest"]
+def adapt_layout(obs_layout, *, from_scratch: bool) -> dict[str, str]:
+    """What an adaptation checkpoint's inputs and outputs mean (``adapt``: ``residual`` on a student or ``scratch``)."""
+    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
+            "adapt": "scratch" if from_scratch else "residual", "actor_obs": "student", "critic_obs": "critic"}
+
+
+# Readers of the three kinds ---------------------------------------------------------------------------------------
+
+
+def checkpoint_kind(path: str | os.PathLike) -> CheckpointKind:
+    """What a checkpoint holds, read from its layout.
+
+    Raises:
+        CheckpointError: if ``path`` is not a checkpoint of one of the training scripts (naming the problem).
+    """
+    kind = layout_kind(read_checkpoint(path)["layout"])
+    if kind is None:
+        raise CheckpointMismatchError(f"{path} is a checkpoint, but of none of train/teacher.py, train/student.py and "
+                                      "train/adapt.py")
+    return kind
+
+
+def load_teacher(path: str | os.PathLike, obs_layout, device: torch.device | str):
+    """The frozen PPO teacher of a ``train/teacher.py`` checkpoint, and a digest of its weights and normalisers.
+
+    Only the actor-critic and the normalisers are loaded, into a PPO of one env: ``act_inference`` (the action
+    mean on the normalised oracle observation) needs nothing else, and the optimiser and episode buffers of the
+    teacher's run are sized for its env count.
+
+    Returns:
+        ``(ppo, digest)``: act with ``ppo.act_inference(obs)``.
+    """
+    from unitracker.learn.models import ActorCritic, ActorCriticConfig
+    from unitracker.learn.ppo import PPO, PPOConfig
+
+    checkpoint = load_checkpoint(path, layout=teacher_layout(obs_layout), restore_global_rng=False)
+    args = checkpoint.config["args"]
+    model = from_plain(ActorCriticConfig, args["model"])
+    ppo_config = dataclasses.replace(from_plain(PPOConfig, args["ppo"]), steps_per_env=1, mini_batch_count=1)
+    actor_critic = ActorCritic(obs_layout.teacher_size, obs_layout.critic_size, obs_layout.joint_count, model,
+                               generator=torch.Generator(), device=device)
+    teacher = PPO(actor_critic, 1, ppo_config, device=device)
+    teacher.actor_critic.load_state_dict(checkpoint.learner["actor_critic"])
+    teacher.normalizers.load_state_dict(checkpoint.learner["normalizers"])
+    teacher.actor_critic.eval().requires_grad_(False)
+    teacher.normalizers.eval()
+    digest = hashlib.sha256()
+    for part in ("actor_critic", "normalizers"):
+        for name, tensor in sorted(checkpoint.learner[part].items()):
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return teacher, digest.hexdigest()
+
+
+def load_student(path: str | os.PathLike, obs_layout, device: torch.device | str):
+    """The deployable student of a ``train/student.py`` checkpoint: ``forward(student_obs) -> action``.
+
+    The CVAE acts through its prior mean (deterministic); the MLP baseline directly.
+    """
+    from unitracker.learn.cvae import CVAEConfig
+    from unitracker.learn.normalizer import ObsNormalizer
+    from unitracker.learn.student import DeployableStudent, MLPStudentConfig, StudentArch, build_student_network
+
+    arch = StudentArch(read_checkpoint(path, kind=CheckpointKind.STUDENT)["layout"]["arch"])
+    checkpoint = load_checkpoint(path, layout=student_layout(obs_layout, arch), restore_global_rng=False)
+    args = checkpoint.config["args"]
+    network = build_student_network(
+        arch, teacher_obs_dim=obs_layout.teacher_size, student_obs_dim=obs_layout.student_size,
+        proprio_dim=obs_layout.history_length * obs_layout.proprio_size, action_dim=obs_layout.joint_count,
+        cvae=from_plain(CVAEConfig, args["cvae"]), mlp=from_plain(MLPStudentConfig, args["mlp"]),
+        generator=torch.Generator(), device=device)
+    normalized = any(key.startswith("student.") for key in checkpoint.learner["normalizers"])
+    normalizer = ObsNormalizer(obs_layout.student_size, clip=args["dagger"]["obs_clip"], device=device) \
+        if normalized else None
+    student = DeployableStudent(network, normalizer)
+    student.load_learner_state(checkpoint.learner)
+    return student.eval()
+
+
+def load_adapted(path: str | os.PathLike, obs_layout, device: torch.device | str):
+    """The adapted policy (:class:`~unitracker.learn.residual.ResidualPolicy`) of a ``train/adapt.py`` checkpoint,
+    its frozen student rebuilt from the checkpoint alone.
+
+    ``policy(obs["student"])`` plays ``a_final``; ``policy.student(obs["student"])`` the student alone.
+    """
+    from unitracker.learn.residual import ResidualConfig, ResidualPolicy, student_from_record
+
+    mode = read_checkpoint(path, kind=CheckpointKind.ADAPTED)["layout"]["adapt"]
+    if mode not in ("residual", "scratch"):
+        raise CheckpointMismatchError(f"{path} is an adaptation checkpoint of an unknown mode {mode!r}")
+    checkpoint = load_checkpoint(path, layout=adapt_layout(obs_layout, from_scratch=mode == "scratch"),
+                                 restore_global_rng=False)
+    record = checkpoint.extra["student"]
+    student = None if record is None else student_from_record(record, obs_layout, device)
+    config = from_plain(ResidualConfig, checkpoint.config["args"]["residual"])
+    policy = ResidualPolicy(student, obs_layout.student_size, obs_layout.critic_size, obs_layout.joint_count,
+                            config, generator=torch.Generator(), device=device)
+    policy.load_state_dict(checkpoint.learner["actor_critic"])
+    return policy.eval()
+
+
+def load_deployable(path: str | os.PathLike, obs_layout, device: torch.device | str):
+    """The deployable policy of a student or adaptation checkpoint: ``forward(student_obs [N, D]) -> action [N, 23]``
+    (a student's prior mean, or the student plus its residual decoder, ``a + ã``), on the deployable observation only.
+
+    Raises:
+        ValueError: for a teacher checkpoint (it reads the oracle observation, which no robot has).
+    """
+    kind = checkpoint_kind(path)
+    if kind is CheckpointKind.ADAPTED:
+        return load_adapted(path, obs_layout, device)
+    if kind is CheckpointKind.STUDENT:
+        return load_student(path, obs_layout, device)
+    raise ValueError(f"{path} is a teacher checkpoint: it reads the oracle observation and is not deployable")
+
+
+# What a policy was trained with ------------------------------------------------------------------------------------
+
+
+def trained_env_config(base, checkpoint: str | os.PathLike):
+    """``base`` (an :class:`~unitracker.env.EnvConfig`) with the settings a checkpoint's policy was trained with that
+    decide what it observes and what its actions do: the history and future windows, the PD gain scale, the action
+    clip and scale. The rest (rewards, randomisation, sampling) reaches neither a deterministic evaluation nor an
+    exported policy's contract.
+
+    Raises:
+        CheckpointError: if the checkpoint holds no env config (not written by a training script).
+    """
+    try:
+        env = read_checkpoint(checkpoint)["config"]["env"]
+    except (KeyError, TypeError):
+        raise CheckpointError(f"{checkpoint} holds no env config (not written by a training script)") from None
+    return dataclasses.replace(
+        base,
+        obs=dataclasses.replace(base.obs, history_length=env["obs"]["history_length"]),
+        reference=dataclasses.replace(base.reference, future_count=env["reference"]["future_count"]),
+        sim=dataclasses.replace(base.sim, gain_scale=env["sim"]["gain_scale"]),
+        action=dataclasses.replace(base.action, clip=env["action"]["clip"],
+                                   scale_multiplier=env["action"]["scale_multiplier"]),
+    )
+
+
+def trained_dataset(checkpoint: str | os.PathLike) -> dict[str, Any]:
+    """The dataset settings a checkpoint's run trained on, as plain data (``seed_count``, ``families``, ``real``,
+    ...; empty for a checkpoint written by no training script). Runs nest them as ``args["dataset"]``; checkpoints
+    written before kept them flat in ``args``, and their other keys come along."""
+    args = (read_checkpoint(checkpoint)["config"] or {}).get("args", {})
+    return args.get("dataset", args)
 
 
 def _layout_dict(layout: Layout) -> dict[str, str]:

@@ -28,33 +28,26 @@ gradient reduction), in no ``state_dict()`` (a checkpoint stores it once, as :fu
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import hashlib
-import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
-from unitracker import robot
+from unitracker.learn.checkpoint import from_plain, plain
 from unitracker.learn.cvae import CVAE, CVAEConfig
 from unitracker.learn.distributed import DistributedContext
 from unitracker.learn.models import build_mlp
 from unitracker.learn.normalizer import ObsNormalizer
 from unitracker.learn.ppo import PPO, PPOConfig
-from unitracker.learn.runs import plain
 from unitracker.learn.student import DeployableStudent, MLPStudent, MLPStudentConfig, StudentArch, build_student_network
 
 __all__ = [
     "ResidualConfig",
     "ResidualPolicy",
-    "adapt_layout",
-    "load_adapted",
     "residual_ppo",
     "residual_update",
     "student_digest",
@@ -258,7 +251,7 @@ def student_from_record(record: Mapping[str, Any], obs_layout, device: torch.dev
     """
     arch = StudentArch(record["arch"])
     config_type = CVAEConfig if arch == StudentArch.CVAE else MLPStudentConfig
-    network_config = _config_from_plain(config_type, record["network_config"])
+    network_config = from_plain(config_type, record["network_config"])
     network = build_student_network(
         arch, teacher_obs_dim=obs_layout.teacher_size, student_obs_dim=obs_layout.student_size,
         proprio_dim=obs_layout.history_length * obs_layout.proprio_size, action_dim=obs_layout.joint_count,
@@ -274,45 +267,3 @@ def student_from_record(record: Mapping[str, Any], obs_layout, device: torch.dev
     if student_digest(student) != record["digest"]:
         raise ValueError("the rebuilt student's weights differ from the recorded digest")
     return student.eval().requires_grad_(False)
-
-
-def _config_from_plain(cls, values: Mapping[str, Any]):
-    """A frozen config dataclass from plain data (lists back to tuples, enum values back to enums)."""
-    kwargs = {}
-    for field in dataclasses.fields(cls):
-        if field.name not in values:
-            continue
-        value = values[field.name]
-        if isinstance(field.default, enum.Enum):
-            value = type(field.default)(value)
-        elif isinstance(value, list):
-            value = tuple(value)
-        kwargs[field.name] = value
-    return cls(**kwargs)
-
-
-def adapt_layout(obs_layout, *, from_scratch: bool) -> dict[str, str]:
-    """What an adaptation checkpoint's inputs and outputs mean (``adapt``: ``residual`` on a student or ``scratch``)."""
-    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
-            "adapt": "scratch" if from_scratch else "residual", "actor_obs": "student", "critic_obs": "critic"}
-
-
-def load_adapted(path: Path, obs_layout, device: torch.device | str) -> ResidualPolicy:
-    """The adapted policy of a ``train/adapt.py`` checkpoint, its frozen student rebuilt from the checkpoint alone.
-
-    ``policy(obs["student"])`` plays ``a_final``; ``policy.student(obs["student"])`` the student alone.
-    """
-    from unitracker.learn.checkpoint import CheckpointKind, CheckpointMismatchError, load_checkpoint, read_checkpoint
-
-    mode = read_checkpoint(path, kind=CheckpointKind.ADAPTED)["layout"]["adapt"]
-    if mode not in ("residual", "scratch"):
-        raise CheckpointMismatchError(f"{path} is an adaptation checkpoint of an unknown mode {mode!r}")
-    checkpoint = load_checkpoint(path, layout=adapt_layout(obs_layout, from_scratch=mode == "scratch"),
-                                 restore_global_rng=False)
-    record = checkpoint.extra["student"]
-    student = None if record is None else student_from_record(record, obs_layout, device)
-    config = _config_from_plain(ResidualConfig, checkpoint.config["args"]["residual"])
-    policy = ResidualPolicy(student, obs_layout.student_size, obs_layout.critic_size, obs_layout.joint_count,
-                            config, generator=torch.Generator(), device=device)
-    policy.load_state_dict(checkpoint.learner["actor_critic"])
-    return policy.eval()

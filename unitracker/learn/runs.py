@@ -1,5 +1,4 @@
-"""What the training scripts share: checkpoint layouts, the frozen teacher, periodic evaluation, run directories,
-small run helpers.
+"""Run directories, and the small helpers of a training process.
 
 Run directories: a run writes its checkpoints, logs and config into one directory. With no ``--run-dir`` a script
 makes a new one per run, ``<root>/<YYYYmmdd-HHMMSS>`` (local time; ``-2``, ``-3``, ... when two runs start within one
@@ -11,10 +10,8 @@ resumes that checkpoint or ``--overwrite`` says to replace it (:func:`prepare_ru
 
 from __future__ import annotations
 
-import dataclasses
-import enum
-import hashlib
-import json
+import os
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +19,6 @@ from typing import Any, NamedTuple
 
 import torch
 
-from unitracker import robot
 from unitracker.learn.distributed import DistributedContext, init_distributed
 
 __all__ = [
@@ -32,16 +28,12 @@ __all__ = [
     "RunDirError",
     "announce_run_dir",
     "budget_exhausted",
-    "load_student",
-    "load_teacher",
-    "plain",
+    "keep_checkpoint",
     "prepare_run_dir",
     "progress",
     "rank_checkpoint",
     "start_process",
-    "student_layout",
     "synchronize",
-    "teacher_layout",
     "train_iteration",
 ]
 
@@ -120,86 +112,6 @@ def _stamp_name(stamp: int, suffix: int) -> str:
     return name if suffix == 1 else f"{name}-{suffix}"
 
 
-def teacher_layout(obs_layout) -> dict[str, str]:
-    """What a teacher checkpoint's inputs and outputs mean (its oracle and critic observations; the student's
-    history and future windows do not enter them, so students of any window can load the same teacher)."""
-    sizes = {"teacher": obs_layout.teacher_size, "critic": obs_layout.critic_size,
-             "body_count": obs_layout.body_count, "joint_count": obs_layout.joint_count}
-    return {"obs": json.dumps(sizes, sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
-            "actor_obs": "teacher", "critic_obs": "critic"}
-
-
-def student_layout(obs_layout, arch) -> dict[str, str]:
-    """What a student checkpoint's inputs and outputs mean (all windows included: they shape its input)."""
-    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
-            "arch": arch.value, "teacher_obs": "teacher", "student_obs": "student"}
-
-
-def _config(cls, values: dict):
-    """A frozen config dataclass from checkpoint plain data (lists back to tuples)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names})
-
-
-def load_student(path: Path, obs_layout, device: torch.device | str):
-    """The deployable student of a ``train/student.py`` checkpoint: ``forward(student_obs) -> action``.
-
-    The CVAE acts through its prior mean (deterministic); the MLP baseline directly.
-    """
-    from unitracker.learn.checkpoint import CheckpointKind, load_checkpoint, read_checkpoint
-    from unitracker.learn.cvae import CVAEConfig
-    from unitracker.learn.normalizer import ObsNormalizer
-    from unitracker.learn.student import DeployableStudent, MLPStudentConfig, StudentArch, build_student_network
-
-    arch = StudentArch(read_checkpoint(path, kind=CheckpointKind.STUDENT)["layout"]["arch"])
-    checkpoint = load_checkpoint(path, layout=student_layout(obs_layout, arch), restore_global_rng=False)
-    args = checkpoint.config["args"]
-    network = build_student_network(
-        arch, teacher_obs_dim=obs_layout.teacher_size, student_obs_dim=obs_layout.student_size,
-        proprio_dim=obs_layout.history_length * obs_layout.proprio_size, action_dim=obs_layout.joint_count,
-        cvae=_config(CVAEConfig, args["cvae"]), mlp=_config(MLPStudentConfig, args["mlp"]),
-        generator=torch.Generator(), device=device)
-    normalized = any(key.startswith("student.") for key in checkpoint.learner["normalizers"])
-    normalizer = ObsNormalizer(obs_layout.student_size, clip=args["dagger"]["obs_clip"], device=device) \
-        if normalized else None
-    student = DeployableStudent(network, normalizer)
-    student.load_learner_state(checkpoint.learner)
-    return student.eval()
-
-
-def load_teacher(path: Path, obs_layout, device: torch.device | str):
-    """The frozen PPO teacher of a ``train/teacher.py`` checkpoint, and a digest of its weights and normalisers.
-
-    Only the actor-critic and the normalisers are loaded, into a PPO of one env: ``act_inference`` (the action
-    mean on the normalised oracle observation) needs nothing else, and the optimiser and episode buffers of the
-    teacher's run are sized for its env count.
-
-    Returns:
-        ``(ppo, digest)``: act with ``ppo.act_inference(obs)``.
-    """
-    from unitracker.learn.checkpoint import load_checkpoint
-    from unitracker.learn.models import ActorCritic, ActorCriticConfig
-    from unitracker.learn.ppo import PPO, PPOConfig
-
-    checkpoint = load_checkpoint(path, layout=teacher_layout(obs_layout), restore_global_rng=False)
-    args = checkpoint.config["args"]
-    model = _config(ActorCriticConfig, args["model"])
-    ppo_config = dataclasses.replace(_config(PPOConfig, args["ppo"]), steps_per_env=1, mini_batch_count=1)
-    actor_critic = ActorCritic(obs_layout.teacher_size, obs_layout.critic_size, obs_layout.joint_count, model,
-                               generator=torch.Generator(), device=device)
-    teacher = PPO(actor_critic, 1, ppo_config, device=device)
-    teacher.actor_critic.load_state_dict(checkpoint.learner["actor_critic"])
-    teacher.normalizers.load_state_dict(checkpoint.learner["normalizers"])
-    teacher.actor_critic.eval().requires_grad_(False)
-    teacher.normalizers.eval()
-    digest = hashlib.sha256()
-    for part in ("actor_critic", "normalizers"):
-        for name, tensor in sorted(checkpoint.learner[part].items()):
-            digest.update(name.encode())
-            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return teacher, digest.hexdigest()
-
-
 class RolloutTally:
     """Sums over one rollout of every reward term and done reason (all envs and steps, kept on the device)."""
 
@@ -244,6 +156,23 @@ def rank_checkpoint(path: Path, rank: int) -> Path:
     every other rank keeps its own env, sampler and generator states (its envs differ) beside it, as
     ``<stem>.rank<r>.pt``. A resume reads each rank's own."""
     return path if rank == 0 else path.with_name(f"{path.stem}.rank{rank}{path.suffix}")
+
+
+def keep_checkpoint(path: str | os.PathLike, iteration: int) -> Path:
+    """Keep the checkpoint of ``iteration`` at ``path`` as ``<its directory>/kept/<iteration>.pt`` beside the latest.
+
+    A hard link where the file system allows it (no copy; the next save replaces ``path`` with a new file and leaves
+    the kept one alone), else a copy. Returns the kept file's path.
+    """
+    path = Path(path)
+    kept = path.parent / "kept" / f"{iteration}.pt"
+    kept.parent.mkdir(exist_ok=True)
+    kept.unlink(missing_ok=True)
+    try:
+        os.link(path, kept)
+    except OSError:
+        shutil.copyfile(path, kept)
+    return kept
 
 
 def budget_exhausted(context, started: float, last_iteration_s: float, budget_s: float | None) -> bool:
@@ -321,16 +250,3 @@ def synchronize(device: torch.device) -> None:
     """Wait for the device (so wall times measure finished work)."""
     if device.type == "cuda":
         torch.cuda.synchronize(device)
-
-
-def plain(value):
-    """A configuration as plain data (dicts, lists, scalars, strings) for JSON files and checkpoints."""
-    if dataclasses.is_dataclass(value):
-        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, enum.Enum):
-        return value.value
-    return value

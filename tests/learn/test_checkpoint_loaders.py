@@ -1,4 +1,4 @@
-"""The checkpoint loaders of the evaluator and the exporter, on the shipped checkpoints."""
+"""The checkpoint readers of the evaluator and the exporter, on the shipped checkpoints."""
 
 from pathlib import Path
 
@@ -6,8 +6,7 @@ import pytest
 import torch
 
 from unitracker.env import EnvConfig
-from unitracker.eval.policies import checkpoint_kind, load_deployable
-from unitracker.learn.runs import load_student
+from unitracker.learn.checkpoint import checkpoint_kind, load_deployable, load_student
 
 CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 LAYOUT = EnvConfig().obs_layout
