@@ -36,7 +36,6 @@ are averaged and every count, statistic and normaliser batch is summed over them
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -48,9 +47,10 @@ from unitracker.learn.average import WeightAverage
 from unitracker.learn.distributed import DistributedContext
 from unitracker.learn.normalizer import ObsNormalizer
 from unitracker.learn.ppo import VecEnv
+from unitracker.learn.storage import DistillationStorage, EpisodeStatistics, mini_batch_order
 from unitracker.learn.student import DeployableStudent
 
-__all__ = ["DAgger", "DAggerConfig", "DistillationStorage"]
+__all__ = ["DAgger", "DAggerConfig"]
 
 Obs = Mapping[str, torch.Tensor]
 Teacher = Callable[[Obs], torch.Tensor]
@@ -91,73 +91,9 @@ class DAggerConfig:
     deploy it."""
 
 
-class DistillationStorage:
-    """Rollout buffers of shape [step_count, env_count, ...]: observations, teacher and student actions, flags.
-
-    Attributes:
-        step_count: Control steps per rollout (T).
-        env_count: Envs of this process (E).
-        obs: Observations by key, each [T, E, D_key] (copied in: the env's tensors are live views).
-        teacher_actions: The teacher's labels, [T, E, A].
-        student_actions: The student's rollout actions, [T, E, A].
-        mixed: Steps that executed the teacher's action, bool [T, E].
-        valid: Samples fit for learning, bool [T, E].
-        step: Steps recorded so far in this rollout.
-    """
-
-    def __init__(self, step_count: int, env_count: int, obs_dims: Mapping[str, int], action_dim: int, *,
-                 device: torch.device | str) -> None:
-        if step_count < 1 or env_count < 1:
-            raise ValueError(f"step_count and env_count must be positive, got {step_count} and {env_count}")
-        self.step_count = step_count
-        self.env_count = env_count
-        shape = (step_count, env_count)
-        self.obs = {key: torch.zeros(*shape, dim, device=device) for key, dim in obs_dims.items()}
-        self.teacher_actions = torch.zeros(*shape, action_dim, device=device)
-        self.student_actions = torch.zeros(*shape, action_dim, device=device)
-        self.mixed = torch.zeros(shape, dtype=torch.bool, device=device)
-        self.valid = torch.zeros(shape, dtype=torch.bool, device=device)
-        self.step = 0
-
-    def clear(self) -> None:
-        """Start a new rollout (buffers are overwritten, not reallocated)."""
-        self.step = 0
-
-    def record_policy(self, obs: Obs, teacher_actions: torch.Tensor, student_actions: torch.Tensor,
-                      mixed: torch.Tensor) -> None:
-        """Copy step :attr:`step`'s observations [E, D_key] (stored keys only) and actions [E, A] in."""
-        if self.step == self.step_count:
-            raise RuntimeError(f"distillation storage is full ({self.step_count} steps); call clear() first")
-        t = self.step
-        for key, buffer in self.obs.items():
-            buffer[t].copy_(obs[key])
-        self.teacher_actions[t].copy_(teacher_actions)
-        self.student_actions[t].copy_(student_actions)
-        self.mixed[t].copy_(mixed)
-
-    def record_env(self, valid: torch.Tensor) -> None:
-        """Complete step :attr:`step` with the validity [E] of the transition that followed, zero the invalid rows,
-        and advance."""
-        t = self.step
-        self.valid[t].copy_(valid)
-        column = ~self.valid[t].unsqueeze(-1)
-        for buffer in (*self.obs.values(), self.teacher_actions, self.student_actions):
-            buffer[t].masked_fill_(column, 0.0)
-        self.step += 1
-
-    def flat(self) -> dict[str, torch.Tensor]:
-        """Views with steps and envs merged, shape [T·E, ...]: ``obs/<key>``, ``teacher_actions``,
-        ``student_actions``, ``mixed``, ``valid``."""
-        views = {f"obs/{key}": buffer.flatten(0, 1) for key, buffer in self.obs.items()}
-        views.update({name: getattr(self, name).flatten(0, 1)
-                      for name in ("teacher_actions", "student_actions", "mixed", "valid")})
-        return views
-
-
 _BASE_STAT_NAMES = ("loss", "loss_action", "kl")
-# Sums over the env steps since the last update.
-_STEP_NAMES = ("reward_sum", "valid_count", "transition_count", "episode_return_sum", "episode_length_sum",
-               "episode_count")
+# Sums over the env steps since the last update, then over the stored rollout.
+_ROLLOUT_NAMES = (*EpisodeStatistics.NAMES, "transition_count", "stored_valid", "error_sum", "mixed_count")
 
 
 class DAgger:
@@ -211,9 +147,7 @@ class DAgger:
         self.generator = torch.Generator(device=self.device).manual_seed(distributed.seed(config.seed))
         self.update_count = 0
         self.ema = WeightAverage(network, config.ema_decay) if config.ema_decay > 0.0 else None
-        self._step_sums = torch.zeros(len(_STEP_NAMES), dtype=torch.float64, device=self.device)
-        self._episode_return = torch.zeros(env_count, dtype=torch.float64, device=self.device)
-        self._episode_length = torch.zeros(env_count, dtype=torch.float64, device=self.device)
+        self.episodes = EpisodeStatistics(env_count, device=self.device)
 
     # Rollout ---------------------------------------------------------------------------------------------------
 
@@ -276,18 +210,7 @@ class DAgger:
             raise KeyError("env info lacks 'valid': the env contract requires info['valid'] [E] bool")
         valid = info["valid"]
         self.storage.record_env(valid)
-        reward = torch.where(valid, reward, 0.0).to(torch.float64)
-        ended = (terminated | truncated) & valid
-        self._episode_return.add_(reward)
-        self._episode_length.add_(1.0)
-        sums = [reward.sum(), valid.sum(dtype=torch.float64),
-                torch.full((), float(self.env_count), dtype=torch.float64, device=self.device),
-                torch.where(ended, self._episode_return, 0.0).sum(),
-                torch.where(ended, self._episode_length, 0.0).sum(), ended.sum(dtype=torch.float64)]
-        self._step_sums.add_(torch.stack(sums))
-        restart = ended | ~valid
-        self._episode_return.masked_fill_(restart, 0.0)
-        self._episode_length.masked_fill_(restart, 0.0)
+        self.episodes.add(reward, terminated, truncated, valid)
 
     def collect(self, env: VecEnv, obs: Obs, *, on_step: Callable[[dict], None] | None = None) -> Obs:
         """Run one rollout of ``steps_per_env`` steps from ``obs``; returns the observation after the last step.
@@ -326,13 +249,8 @@ class DAgger:
         for key, normalizer in self.normalizers.items():
             normalizer.update(batch[f"obs/{key}"], mask=valid, reduce_sum=self.distributed.all_reduce_sum_)
         teacher_mix = self.teacher_mix
-        sample_count = valid.numel()
-        order = torch.stack([torch.randperm(sample_count, generator=self.generator, device=self.device)
-                             for _ in range(cfg.epoch_count)])
-        order = order.view(cfg.epoch_count, cfg.mini_batch_count, sample_count // cfg.mini_batch_count)
-        counts = valid[order].sum(-1, dtype=torch.float32)
-        self.distributed.all_reduce_sum_(counts)
-        counts.clamp_(min=1.0)
+        order, counts = mini_batch_order(valid, cfg.epoch_count, cfg.mini_batch_count, generator=self.generator,
+                                         reduce_sum=self.distributed.all_reduce_sum_)
         params = list(self.network.parameters())
         sums, term_names = None, ()
         grad_norm_sum = torch.zeros((), device=self.device)
@@ -415,10 +333,10 @@ class DAgger:
         """Reduce the update's and the rollout's sums over the processes and copy them to the host (one sync)."""
         valid = batch["valid"]
         error = (batch["student_actions"] - batch["teacher_actions"]).square().mean(-1)
-        stored = torch.stack([valid.sum(dtype=torch.float64), torch.where(valid, error, 0.0).sum(dtype=torch.float64),
+        stored = torch.stack([torch.full((), float(valid.numel()), dtype=torch.float64, device=self.device),
+                              valid.sum(dtype=torch.float64), torch.where(valid, error, 0.0).sum(dtype=torch.float64),
                               (batch["mixed"] & valid).sum(dtype=torch.float64)])
-        rollout = torch.cat([self._step_sums, stored])
-        self._step_sums.zero_()
+        rollout = torch.cat([self.episodes.take(), stored])
         self.distributed.all_reduce_sum_(sums)
         self.distributed.all_reduce_sum_(rollout)
         means = sums.double() / counts.sum().double()
@@ -426,22 +344,18 @@ class DAgger:
                             self.network.log_std.detach().exp().mean().double().reshape(1)]).tolist()
         stats = dict(zip(names, values[:len(names)]))
         grad_norm, *rollout_values, action_std = values[len(names):]
-        totals = dict(zip((*_STEP_NAMES, "stored_valid", "error_sum", "mixed_count"), rollout_values))
-        stored_valid, episodes = max(totals["stored_valid"], 1.0), totals["episode_count"]
-        stats.update(
-            grad_norm=grad_norm,
-            rollout_action_error=totals["error_sum"] / stored_valid,
-            teacher_step_fraction=totals["mixed_count"] / stored_valid,
-            teacher_mix=teacher_mix,
-            action_std_mean=action_std,
-            reward_mean=totals["reward_sum"] / max(totals["valid_count"], 1.0),
-            invalid_fraction=1.0 - totals["valid_count"] / max(totals["transition_count"], 1.0),
-            episode_return_mean=totals["episode_return_sum"] / episodes if episodes > 0 else math.nan,
-            episode_length_mean=totals["episode_length_sum"] / episodes if episodes > 0 else math.nan,
-        )
+        totals = dict(zip(_ROLLOUT_NAMES, rollout_values))
+        stored_valid = max(totals["stored_valid"], 1.0)
+        stats.update(grad_norm=grad_norm, rollout_action_error=totals["error_sum"] / stored_valid,
+                     teacher_step_fraction=totals["mixed_count"] / stored_valid, teacher_mix=teacher_mix,
+                     action_std_mean=action_std, **EpisodeStatistics.means(totals, totals["transition_count"]))
         return stats
 
     # Checkpoint state ------------------------------------------------------------------------------------------
+
+    def restart_episodes(self) -> None:
+        """Forget the episodes in progress, whose envs have started afresh (a resume without the env state)."""
+        self.episodes.restart()
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue bitwise: network, optimiser, normalisers, generator, schedule, episodes, and
@@ -452,9 +366,9 @@ class DAgger:
             "normalizers": self.normalizers.state_dict(),
             "generator": self.generator.get_state(),
             "update_count": self.update_count,
-            "step_sums": self._step_sums.clone(),
-            "episode_return": self._episode_return.clone(),
-            "episode_length": self._episode_length.clone(),
+            "step_sums": self.episodes.sums.clone(),
+            "episode_return": self.episodes.episode_return.clone(),
+            "episode_length": self.episodes.episode_length.clone(),
         }
         if self.ema is not None:
             state["ema"] = self.ema.state_dict()
@@ -469,8 +383,6 @@ class DAgger:
         self.normalizers.load_state_dict(state["normalizers"])
         self.generator.set_state(state["generator"].cpu())
         self.update_count = int(state["update_count"])
-        self._step_sums.copy_(state["step_sums"])
-        self._episode_return.copy_(state["episode_return"])
-        self._episode_length.copy_(state["episode_length"])
+        self.episodes.load(state["step_sums"], state["episode_return"], state["episode_length"])
         if self.ema is not None:
             self.ema.load_state_dict(state.get("ema"), self.network)

@@ -40,7 +40,6 @@ the captured update. The graphs keep the matmul precision (TF32 or not) of their
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -51,7 +50,7 @@ from torch import nn
 from unitracker.learn.distributed import DistributedContext
 from unitracker.learn.models import gaussian_entropy, gaussian_kl, gaussian_log_prob
 from unitracker.learn.normalizer import ObsNormalizer
-from unitracker.learn.storage import RolloutStorage
+from unitracker.learn.storage import EpisodeStatistics, RolloutStorage, mini_batch_order
 
 __all__ = ["PPO", "PPOConfig", "Policy", "VecEnv"]
 
@@ -131,10 +130,8 @@ class VecEnv(Protocol):
 
 
 _STAT_NAMES = ("loss_surrogate", "loss_value", "entropy", "kl", "clip_fraction")
-# Sums over the env steps since the last update (the first five), then over the stored rollout.
-_ROLLOUT_NAMES = ("reward_sum", "reward_count", "episode_return_sum", "episode_length_sum", "episode_count",
-                  "transition_count", "valid_count", "action_std_sum")
-_STEP_NAME_COUNT = 5
+# Sums over the env steps since the last update, then over the stored rollout.
+_ROLLOUT_NAMES = (*EpisodeStatistics.NAMES, "transition_count", "stored_valid_count", "action_std_sum")
 
 
 class PPO:
@@ -198,9 +195,7 @@ class PPO:
         self._capture_stream = torch.cuda.Stream(self.device) if self._graphed else None
         # The rollout's graphs share one memory pool: they replay in the order of their captures, never at once.
         self._rollout_pool = torch.cuda.graph_pool_handle() if self._graphed else None
-        self._rollout_sums = torch.zeros(_STEP_NAME_COUNT, dtype=torch.float64, device=self.device)
-        self._episode_return = torch.zeros(env_count, dtype=torch.float64, device=self.device)
-        self._episode_length = torch.zeros(env_count, dtype=torch.float64, device=self.device)
+        self.episodes = EpisodeStatistics(env_count, device=self.device)
 
     # Rollout ---------------------------------------------------------------------------------------------------
 
@@ -250,16 +245,7 @@ class PPO:
         valid = info["valid"]
         terminal_values = self.actor_critic.value(self.normalize(key, info["terminal_obs"][key]))
         self.storage.record_env(reward, terminated, truncated, valid, terminal_values)
-        reward = torch.where(valid, reward, 0.0).to(torch.float64)
-        ended = (terminated | truncated) & valid
-        self._episode_return.add_(reward)
-        self._episode_length.add_(1.0)
-        step_sums = [reward.sum(), valid.sum(dtype=torch.float64), torch.where(ended, self._episode_return, 0.0).sum(),
-                     torch.where(ended, self._episode_length, 0.0).sum(), ended.sum(dtype=torch.float64)]
-        self._rollout_sums.add_(torch.stack(step_sums))
-        restart = ended | ~valid
-        self._episode_return.masked_fill_(restart, 0.0)
-        self._episode_length.masked_fill_(restart, 0.0)
+        self.episodes.add(reward, terminated, truncated, valid)
 
     @torch.no_grad()
     def compute_returns(self, obs: Obs) -> None:
@@ -327,13 +313,8 @@ class PPO:
         valid = batch["valid"]
         with torch.no_grad():
             self._prepare_inputs(batch)
-        sample_count = valid.numel()
-        order = torch.stack([torch.randperm(sample_count, generator=self.generator, device=self.device)
-                             for _ in range(cfg.epoch_count)])
-        order = order.view(cfg.epoch_count, cfg.mini_batch_count, sample_count // cfg.mini_batch_count)
-        counts = valid[order].sum(-1, dtype=torch.float32)
-        self.distributed.all_reduce_sum_(counts)
-        counts.clamp_(min=1.0)
+        order, counts = mini_batch_order(valid, cfg.epoch_count, cfg.mini_batch_count, generator=self.generator,
+                                         reduce_sum=self.distributed.all_reduce_sum_)
         self._stat_sums.zero_()
         self._grad_norm_sum.zero_()
         if self._graphed and self._graph is None:
@@ -497,8 +478,7 @@ class PPO:
         std_sum = torch.where(valid.unsqueeze(-1), batch["action_std"], 0.0).sum(dtype=torch.float64)
         stored = torch.stack([torch.full((), float(valid.numel()), dtype=torch.float64, device=self.device),
                               valid.sum(dtype=torch.float64), std_sum / self.storage.action_dim])
-        rollout = torch.cat([self._rollout_sums, stored])
-        self._rollout_sums.zero_()
+        rollout = torch.cat([self.episodes.take(), stored])
         self.distributed.all_reduce_sum_(sums)
         self.distributed.all_reduce_sum_(rollout)
         means = sums.double() / counts.sum().double()
@@ -508,25 +488,16 @@ class PPO:
         stats = dict(zip(_STAT_NAMES, values[:len(_STAT_NAMES)]))
         grad_norm_mean, learning_rate, *rollout_values = values[len(_STAT_NAMES):]
         totals = dict(zip(_ROLLOUT_NAMES, rollout_values))
-        valid_count, episodes = max(totals["valid_count"], 1.0), totals["episode_count"]
-        stats.update(
-            grad_norm=grad_norm_mean,
-            learning_rate=learning_rate,
-            reward_mean=totals["reward_sum"] / max(totals["reward_count"], 1.0),
-            invalid_fraction=1.0 - totals["valid_count"] / max(totals["transition_count"], 1.0),
-            episode_return_mean=totals["episode_return_sum"] / episodes if episodes > 0 else math.nan,
-            episode_length_mean=totals["episode_length_sum"] / episodes if episodes > 0 else math.nan,
-            action_std_mean=totals["action_std_sum"] / valid_count,
-        )
+        stats.update(grad_norm=grad_norm_mean, learning_rate=learning_rate,
+                     **EpisodeStatistics.means(totals, totals["transition_count"]),
+                     action_std_mean=totals["action_std_sum"] / max(totals["stored_valid_count"], 1.0))
         return stats
 
     # Checkpoint state ------------------------------------------------------------------------------------------
 
     def restart_episodes(self) -> None:
-        """Forget the episodes in progress, whose envs have started afresh (a resume without the env state): their
-        returns and lengths would otherwise run on into the new episodes' statistics."""
-        self._episode_return.zero_()
-        self._episode_length.zero_()
+        """Forget the episodes in progress, whose envs have started afresh (a resume without the env state)."""
+        self.episodes.restart()
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue bitwise: networks, optimiser, normalisers, generator, schedule, episodes."""
@@ -537,9 +508,9 @@ class PPO:
             "generator": self.generator.get_state(),
             "learning_rate": self.learning_rate,
             "update_count": self.update_count,
-            "rollout_sums": self._rollout_sums.clone(),
-            "episode_return": self._episode_return.clone(),
-            "episode_length": self._episode_length.clone(),
+            "rollout_sums": self.episodes.sums.clone(),
+            "episode_return": self.episodes.episode_return.clone(),
+            "episode_length": self.episodes.episode_length.clone(),
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -552,9 +523,7 @@ class PPO:
         self.generator.set_state(state["generator"].cpu())
         self.learning_rate = float(state["learning_rate"])
         self.update_count = int(state["update_count"])
-        self._rollout_sums.copy_(state["rollout_sums"])
-        self._episode_return.copy_(state["episode_return"])
-        self._episode_length.copy_(state["episode_length"])
+        self.episodes.load(state["rollout_sums"], state["episode_return"], state["episode_length"])
 
 
 def _fused_adam_state(state: Mapping[str, Any], device: torch.device, capturable: bool) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""Preallocated on-policy rollout storage with time-out bootstrapping and GAE(lambda).
+"""What the learners share of a rollout: preallocated storage (PPO's with time-out bootstrapping and GAE(lambda),
+DAgger's with the teacher's labels), episode statistics and the mini-batch order.
 
 One rollout is ``step_count`` control steps of ``env_count`` envs. Step ``t`` holds the observation the policy saw,
 its action, log-probability, value and Gaussian parameters, then the env's reward, ``terminated`` (a failure),
@@ -20,15 +21,19 @@ actions, Gaussian parameters, log-probability, reward and (after :meth:`RolloutS
 zeroed (the std set to 1), so no NaN reaches a loss or its gradient; the
 learner also masks it out of every loss and statistic. All gating is ``torch.where``, so NaN in a masked entry never
 leaks into another one, and nothing here syncs with the host.
+
+:class:`EpisodeStatistics` sums rewards and finished episodes over the env steps between two updates, and
+:func:`mini_batch_order` draws the shuffled mini-batches of an update; PPO and DAgger use both.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 
 import torch
 
-__all__ = ["RolloutStorage"]
+__all__ = ["DistillationStorage", "EpisodeStatistics", "RolloutStorage", "mini_batch_order"]
 
 
 class RolloutStorage:
@@ -199,3 +204,159 @@ class RolloutStorage:
         views = {f"obs/{key}": buffer.flatten(0, 1) for key, buffer in self.obs.items()}
         views.update({name: getattr(self, name).flatten(0, 1) for name in names})
         return views
+
+
+class DistillationStorage:
+    """Rollout buffers of shape [step_count, env_count, ...]: observations, teacher and student actions, flags.
+
+    Attributes:
+        step_count: Control steps per rollout (T).
+        env_count: Envs of this process (E).
+        obs: Observations by key, each [T, E, D_key] (copied in: the env's tensors are live views).
+        teacher_actions: The teacher's labels, [T, E, A].
+        student_actions: The student's rollout actions, [T, E, A].
+        mixed: Steps that executed the teacher's action, bool [T, E].
+        valid: Samples fit for learning, bool [T, E].
+        step: Steps recorded so far in this rollout.
+    """
+
+    def __init__(self, step_count: int, env_count: int, obs_dims: Mapping[str, int], action_dim: int, *,
+                 device: torch.device | str) -> None:
+        if step_count < 1 or env_count < 1:
+            raise ValueError(f"step_count and env_count must be positive, got {step_count} and {env_count}")
+        self.step_count = step_count
+        self.env_count = env_count
+        shape = (step_count, env_count)
+        self.obs = {key: torch.zeros(*shape, dim, device=device) for key, dim in obs_dims.items()}
+        self.teacher_actions = torch.zeros(*shape, action_dim, device=device)
+        self.student_actions = torch.zeros(*shape, action_dim, device=device)
+        self.mixed = torch.zeros(shape, dtype=torch.bool, device=device)
+        self.valid = torch.zeros(shape, dtype=torch.bool, device=device)
+        self.step = 0
+
+    def clear(self) -> None:
+        """Start a new rollout (buffers are overwritten, not reallocated)."""
+        self.step = 0
+
+    def record_policy(self, obs: Mapping[str, torch.Tensor], teacher_actions: torch.Tensor,
+                      student_actions: torch.Tensor, mixed: torch.Tensor) -> None:
+        """Copy step :attr:`step`'s observations [E, D_key] (stored keys only) and actions [E, A] in."""
+        if self.step == self.step_count:
+            raise RuntimeError(f"distillation storage is full ({self.step_count} steps); call clear() first")
+        t = self.step
+        for key, buffer in self.obs.items():
+            buffer[t].copy_(obs[key])
+        self.teacher_actions[t].copy_(teacher_actions)
+        self.student_actions[t].copy_(student_actions)
+        self.mixed[t].copy_(mixed)
+
+    def record_env(self, valid: torch.Tensor) -> None:
+        """Complete step :attr:`step` with the validity [E] of the transition that followed, zero the invalid rows,
+        and advance."""
+        t = self.step
+        self.valid[t].copy_(valid)
+        column = ~self.valid[t].unsqueeze(-1)
+        for buffer in (*self.obs.values(), self.teacher_actions, self.student_actions):
+            buffer[t].masked_fill_(column, 0.0)
+        self.step += 1
+
+    def flat(self) -> dict[str, torch.Tensor]:
+        """Views with steps and envs merged, shape [T·E, ...]: ``obs/<key>``, ``teacher_actions``,
+        ``student_actions``, ``mixed``, ``valid``."""
+        views = {f"obs/{key}": buffer.flatten(0, 1) for key, buffer in self.obs.items()}
+        views.update({name: getattr(self, name).flatten(0, 1)
+                      for name in ("teacher_actions", "student_actions", "mixed", "valid")})
+        return views
+
+
+class EpisodeStatistics:
+    """Rewards and finished episodes of one process's envs, summed over the env steps since the last :meth:`take`.
+
+    An invalid transition adds nothing and restarts its env's episode (the env is reset alone). Nothing syncs with
+    the host, so :meth:`add` may be captured in a CUDA graph; the buffers are updated in place.
+
+    Attributes:
+        sums: ``NAMES`` summed over the steps since the last :meth:`take`, float64, shape [5].
+        episode_return: Undiscounted return of each env's episode so far, float64, shape [E].
+        episode_length: Control steps of each env's episode so far, float64, shape [E].
+    """
+
+    NAMES = ("reward_sum", "valid_count", "episode_return_sum", "episode_length_sum", "episode_count")
+    """The sums: rewards of valid transitions, valid transitions, returns and lengths of the valid episodes that
+    ended, and their count."""
+
+    def __init__(self, env_count: int, *, device: torch.device | str) -> None:
+        self.sums = torch.zeros(len(self.NAMES), dtype=torch.float64, device=device)
+        self.episode_return = torch.zeros(env_count, dtype=torch.float64, device=device)
+        self.episode_length = torch.zeros(env_count, dtype=torch.float64, device=device)
+
+    def add(self, reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
+            valid: torch.Tensor) -> None:
+        """Count one env step: reward [E], ``terminated``, ``truncated`` and ``valid`` flags [E] bool."""
+        reward = torch.where(valid, reward, 0.0).to(torch.float64)
+        ended = (terminated | truncated) & valid
+        self.episode_return.add_(reward)
+        self.episode_length.add_(1.0)
+        step_sums = [reward.sum(), valid.sum(dtype=torch.float64), torch.where(ended, self.episode_return, 0.0).sum(),
+                     torch.where(ended, self.episode_length, 0.0).sum(), ended.sum(dtype=torch.float64)]
+        self.sums.add_(torch.stack(step_sums))
+        restart = ended | ~valid
+        self.episode_return.masked_fill_(restart, 0.0)
+        self.episode_length.masked_fill_(restart, 0.0)
+
+    def take(self) -> torch.Tensor:
+        """A copy of :attr:`sums` (on the device), which start afresh."""
+        sums = self.sums.clone()
+        self.sums.zero_()
+        return sums
+
+    def restart(self) -> None:
+        """Forget the episodes in progress, whose envs have started afresh (a resume without the env state): their
+        returns and lengths would otherwise run on into the new episodes' statistics."""
+        self.episode_return.zero_()
+        self.episode_length.zero_()
+
+    def load(self, sums: torch.Tensor, episode_return: torch.Tensor, episode_length: torch.Tensor) -> None:
+        """Restore saved buffers in place (a captured graph keeps reading them). ``sums`` of six entries (DAgger
+        checkpoints written before the learners shared this class: a transition count third) are read too."""
+        if sums.numel() == len(self.NAMES) + 1:
+            sums = torch.cat([sums[:2], sums[3:]])
+        self.sums.copy_(sums)
+        self.episode_return.copy_(episode_return)
+        self.episode_length.copy_(episode_length)
+
+    @staticmethod
+    def means(totals: Mapping[str, float], transition_count: float) -> dict[str, float]:
+        """``reward_mean`` (per valid transition), ``invalid_fraction`` (of ``transition_count``),
+        ``episode_return_mean`` and ``episode_length_mean`` (NaN if no episode ended) of summed ``NAMES``."""
+        episodes = totals["episode_count"]
+        return {
+            "reward_mean": totals["reward_sum"] / max(totals["valid_count"], 1.0),
+            "invalid_fraction": 1.0 - totals["valid_count"] / max(transition_count, 1.0),
+            "episode_return_mean": totals["episode_return_sum"] / episodes if episodes > 0 else math.nan,
+            "episode_length_mean": totals["episode_length_sum"] / episodes if episodes > 0 else math.nan,
+        }
+
+
+def mini_batch_order(valid: torch.Tensor, epoch_count: int, mini_batch_count: int, *, generator: torch.Generator,
+                     reduce_sum: Callable[[torch.Tensor], None]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The rows of each mini-batch of an update and their valid samples.
+
+    Args:
+        valid: Samples fit for learning, bool, shape [T·E].
+        epoch_count: Passes over the rollout, each a fresh permutation drawn from ``generator``.
+        mini_batch_count: Mini-batches per pass (must divide T·E).
+        reduce_sum: Sums a tensor over the processes in place.
+
+    Returns:
+        ``(order, counts)``: rows, int64, shape [epoch_count, mini_batch_count, T·E / mini_batch_count]; valid samples
+        of each mini-batch over all processes (at least 1), float32, shape [epoch_count, mini_batch_count].
+    """
+    sample_count = valid.numel()
+    order = torch.stack([torch.randperm(sample_count, generator=generator, device=valid.device)
+                         for _ in range(epoch_count)])
+    order = order.view(epoch_count, mini_batch_count, sample_count // mini_batch_count)
+    counts = valid[order].sum(-1, dtype=torch.float32)
+    reduce_sum(counts)
+    counts.clamp_(min=1.0)
+    return order, counts
