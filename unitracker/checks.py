@@ -22,8 +22,9 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["AUTO_DEVICE", "UsageError", "require_file", "require_non_negative", "require_positive", "require_range",
-           "require_writable_dir", "require_writable_file", "resolve_device", "run_script"]
+__all__ = ["AUTO_DEVICE", "UsageError", "require_dataset", "require_file", "require_non_negative", "require_positive",
+           "require_range", "require_run", "require_writable_dir", "require_writable_file", "resolve_device",
+           "run_script"]
 
 AUTO_DEVICE = "auto"
 """``--device auto``: the GPU where one is available (``cuda``, the rank's under torchrun), else the CPU."""
@@ -98,6 +99,23 @@ def require_file(name: str, path: Path | None) -> None:
     if not resolved.is_file():
         problem = "a directory, not a file" if resolved.is_dir() else "no such file"
         raise UsageError(f"{flag(name)} {path}: {problem}")
+
+
+def require_run(run) -> None:
+    """A training run's :class:`~unitracker.learn.runner.RunConfig` (flags ``--env-count``, ``--iterations``, ...):
+    sizes and cadences in range, ``--keep-every`` a multiple of ``--save-every``, the ``--resume`` file there."""
+    require_positive(env_count=run.env_count, iterations=run.iterations, save_every=run.save_every,
+                     time_budget_s=run.time_budget_s)
+    require_non_negative(eval_every=run.eval_every, keep_every=run.keep_every)
+    if run.keep_every > 0 and run.keep_every % run.save_every != 0:
+        raise UsageError(f"--keep-every {run.keep_every} is not a multiple of --save-every {run.save_every}")
+    require_file("resume", run.resume)
+
+
+def require_dataset(dataset) -> None:
+    """A :class:`~unitracker.motion.dataset.DatasetConfig` (flags ``--seed-count``, ``--workers``, ...)."""
+    require_non_negative(seed_count=dataset.seed_count)
+    require_positive(workers=dataset.workers, motions_csv_fps=dataset.motions_csv_fps)
 
 
 def require_writable_dir(name: str, path: Path) -> None:

@@ -35,12 +35,12 @@ def student_module(train_script):
 def write_random_teacher(teacher_module, path: Path) -> Path:
     """A teacher checkpoint as train/teacher.py writes it, with an untrained tiny ActorCritic."""
     layout = EnvConfig().obs_layout
-    args = teacher_module.Args(device="cpu", env_count=8, model=ActorCriticConfig(actor_hidden_dims=(32,),
-                                                                                  critic_hidden_dims=(32,)),
+    args = teacher_module.Args(run=teacher_module.RunConfig(device="cpu", env_count=8),
+                               model=ActorCriticConfig(actor_hidden_dims=(32,), critic_hidden_dims=(32,)),
                                ppo=PPOConfig(steps_per_env=4, mini_batch_count=2))
     model = ActorCritic(layout.teacher_size, layout.critic_size, len(robot.ACTUATED_JOINT_NAMES), args.model,
                         generator=torch.Generator().manual_seed(3))
-    ppo = PPO(model, args.env_count, args.ppo, device="cpu")
+    ppo = PPO(model, args.run.env_count, args.ppo, device="cpu")
     return save_checkpoint(path, iteration=10, learner=ppo.state_dict(),
                            layout=teacher_layout(layout), config={"args": plain(args)})
 

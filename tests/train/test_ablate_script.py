@@ -58,7 +58,7 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
                                                              "residual_rms"))
     for value in ("cvae", "mlp"):
         config = json.loads((tmp_path / "runs" / "arch" / value / "config.json").read_text())
-        assert config["args"]["arch"] == value and config["args"]["env_count"] == 2
+        assert config["args"]["arch"] == value and config["args"]["run"]["env_count"] == 2
     with open(tmp_path / "out" / "arch" / "results.csv", newline="") as file:
         assert len(list(csv.DictReader(file))) == 2
     table = (tmp_path / "out" / "arch" / "table.md").read_text().splitlines()

@@ -38,13 +38,14 @@ def adapt_module(train_script):
 def student_checkpoint(tmp_path_factory, train_script) -> Path:
     """A student checkpoint as train/student.py writes it, with an untrained tiny MLP student."""
     student_module = train_script("student")
-    args = student_module.Args(arch=StudentArch.MLP, device="cpu", env_count=4, mlp=MLPStudentConfig(hidden_dims=(32,)))
+    args = student_module.Args(arch=StudentArch.MLP, run=student_module.RunConfig(device="cpu", env_count=4),
+                               mlp=MLPStudentConfig(hidden_dims=(32,)))
     network = build_student_network(args.arch, teacher_obs_dim=LAYOUT.teacher_size,
                                     student_obs_dim=LAYOUT.student_size,
                                     proprio_dim=LAYOUT.history_length * LAYOUT.proprio_size,
                                     action_dim=LAYOUT.joint_count, mlp=args.mlp,
                                     generator=torch.Generator().manual_seed(5))
-    dagger = DAgger(network, lambda obs: None, args.env_count, args.dagger, device="cpu")
+    dagger = DAgger(network, lambda obs: None, args.run.env_count, args.dagger, device="cpu")
     with torch.no_grad():  # a normaliser that is not the identity, so the raw-observation path matters
         dagger.normalizers["student"].update(torch.randn(64, LAYOUT.student_size,
                                                          generator=torch.Generator().manual_seed(6)) * 2.0 + 1.0)

@@ -7,6 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from unitracker.motion.dataset import DatasetConfig
+
+ONE_SEED = DatasetConfig(seed_count=1, real=False)
+
 SHIPPED_TEACHER = Path(__file__).resolve().parents[2] / "checkpoints" / "teacher.pt"
 
 
@@ -16,7 +20,7 @@ def test_script_writes_one_time_sample_per_tracked_frame(train_script, device, t
     export_usd = train_script("export_usd")
     out = tmp_path / "rollout.usdc"
     export_usd.main(export_usd.Args(clips=("proc/weight_shift/000",), checkpoint=SHIPPED_TEACHER, out=out,
-                                    seed_count=1, device=device))
+                                    dataset=ONE_SEED, device=device))
     printed = capsys.readouterr().out
     tracked = re.search(r"proc/weight_shift/000: (tracked|failed) after (\d+) of (\d+) frames", printed)
     written = re.search(r"wrote .*: (\d+) frames", printed)
@@ -30,5 +34,5 @@ def test_script_writes_one_time_sample_per_tracked_frame(train_script, device, t
 def test_unknown_clip_names_the_dataset_listing(train_script, tmp_path):
     export_usd = train_script("export_usd")
     with pytest.raises(SystemExit, match=r"unknown clips \['proc/no_such/000'\]; see python train/dataset.py list"):
-        export_usd.main(export_usd.Args(clips=("proc/weight_shift/000", "proc/no_such/000"), seed_count=1,
+        export_usd.main(export_usd.Args(clips=("proc/weight_shift/000", "proc/no_such/000"), dataset=ONE_SEED,
                                         out=tmp_path / "x.usdc"))

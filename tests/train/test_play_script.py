@@ -6,6 +6,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from unitracker.motion.dataset import DatasetConfig
+
+ONE_SEED = DatasetConfig(seed_count=1, real=False)
+
 SHIPPED_STUDENT = Path(__file__).resolve().parents[2] / "checkpoints" / "student.pt"
 CLIP = "proc/weight_shift/000"
 
@@ -17,7 +21,7 @@ def test_play_writes_a_usd_rollout_with_ghosts_headless(train_script, device, tm
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     play = train_script("play")
     out = tmp_path / "play.usdc"
-    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), out=out, seed_count=1, device=device))
+    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), out=out, dataset=ONE_SEED, device=device))
     printed = capsys.readouterr().out
     assert record == json.loads(printed.strip().splitlines()[-1])
     assert record["viewer"] == "usd" and record["out"] == str(out), "no display: auto records a USD file"
@@ -35,7 +39,7 @@ def test_play_draws_robots_and_ghosts_in_a_newton_viewer(train_script, device, t
     play = train_script("play")
     out = tmp_path / "newton_viewer.usda"
     viewer = newton.viewer.ViewerUSD(str(out), fps=50, num_frames=6)  # stops after 6 frames, as a closed window
-    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), seed_count=1, device=device),
+    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), dataset=ONE_SEED, device=device),
                        viewer=viewer)
     assert "viewer closed" in capsys.readouterr().out
     assert record["viewer"] == "ViewerUSD" and record["frames"] == 6
@@ -50,7 +54,7 @@ def test_play_loops_until_the_viewer_closes(train_script, device, capsys):
 
     play = train_script("play")
     viewer = newton.viewer.ViewerNull(num_frames=230)  # past the clip's 204 frames: the second pass is cut
-    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), seed_count=1, device=device, loop=True),
+    record = play.main(play.Args(checkpoint=SHIPPED_STUDENT, clips=(CLIP,), dataset=ONE_SEED, device=device, loop=True),
                        viewer=viewer)
     printed = capsys.readouterr().out
     assert f"{CLIP}: tracked after" in printed and "viewer closed" in printed

@@ -17,6 +17,28 @@ def _no_work(*args, **kwargs):
     raise AssertionError("work started before the arguments were checked")
 
 
+_FLAT = ("run", "dataset")
+"""The nested configs whose fields are flags without a prefix (``--env-count``, ``--seed-count``)."""
+
+
+def _replace(args, **changes):
+    """``args`` with each change made where its flag lives: a field of ``args`` or of a nested :data:`_FLAT`
+    config."""
+    nested = {name: {} for name in _FLAT if hasattr(args, name)}
+    own = {}
+    for key, value in changes.items():
+        holder = next((name for name in nested if hasattr(getattr(args, name), key)), None)
+        (own if holder is None or hasattr(args, key) else nested[holder])[key] = value
+    own |= {name: dataclasses.replace(getattr(args, name), **fields) for name, fields in nested.items() if fields}
+    return dataclasses.replace(args, **own)
+
+
+def _device(args_type) -> str:
+    """The default ``--device`` of a script's ``Args``."""
+    fields = args_type.__dataclass_fields__
+    return fields["device"].default if "device" in fields else fields["run"].default.device
+
+
 @pytest.mark.parametrize("script, changes, message", [
     ("teacher", {"env_count": -4}, "--env-count must be greater than 0, got -4"),
     ("teacher", {"env_count": 0}, "--env-count must be greater than 0"),
@@ -37,7 +59,7 @@ def test_bad_arguments_stop_before_the_work(script, changes, message, train_scri
         monkeypatch.setattr(module, "default_dataset", _no_work)
     monkeypatch.chdir(tmp_path)
     with pytest.raises(checks.UsageError, match=message):
-        module.main(dataclasses.replace(module.Args(device="cpu"), **changes))
+        module.main(_replace(module.Args(), device="cpu", **changes))
 
 
 @pytest.mark.parametrize("where", ["file", "under_file"])
@@ -48,7 +70,7 @@ def test_evaluate_refuses_an_unwritable_out_dir_before_the_sweep(where, train_sc
     blocker.write_text("not a directory")
     out_dir = blocker if where == "file" else blocker / "eval"
     with pytest.raises(checks.UsageError, match="--out-dir"):
-        module.main(module.Args(replay=True, device="cpu", out_dir=out_dir))
+        module.main(_replace(module.Args(), replay=True, device="cpu", out_dir=out_dir))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
@@ -60,7 +82,7 @@ def test_auto_is_the_cpu_here_and_cuda_is_refused_with_the_way_out():
 
 def test_every_training_script_defaults_to_auto(train_script):
     for name in ("teacher", "student", "adapt", "evaluate", "demo", "replay", "export_usd", "retarget", "bench"):
-        assert train_script(name).Args.__dataclass_fields__["device"].default == checks.AUTO_DEVICE, name
+        assert _device(train_script(name).Args) == checks.AUTO_DEVICE, name
 
 
 def test_an_error_is_one_line_and_debug_shows_the_traceback(capsys):
@@ -93,8 +115,8 @@ def test_an_empty_split_says_which_clips_went_where(train_script, env_clips, tmp
     module = train_script("evaluate")
     clip = dataclasses.replace(env_clips[0], name="walk")  # this name's hash puts it in train
     save_clip(clip, tmp_path / "walk.npz")
-    args = module.Args(replay=True, device="cpu", split="test", families=(), motions=(tmp_path / "walk.npz",),
-                       out_dir=tmp_path / "eval")
+    args = _replace(module.Args(), replay=True, device="cpu", split="test", families=(),
+                    motions=(tmp_path / "walk.npz",), out_dir=tmp_path / "eval")
     expected = r"the test split is empty: of 1 clips, 1 train, 0 test.*walk .*-> train"
     with pytest.raises(checks.UsageError, match=expected):
         module.main(args)

@@ -14,8 +14,10 @@ from unitracker.learn.checkpoint import load_checkpoint, read_checkpoint
 def _args(module, run_dir: Path, iterations: int, resume: Path | None = None, init: Path | None = None, **overrides):
     ppo = dataclasses.replace(module.PPOConfig(), steps_per_env=8, mini_batch_count=2, epoch_count=2)
     model = module.ActorCriticConfig(actor_hidden_dims=(32,), critic_hidden_dims=(32,))
-    return module.Args(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume, init=init,
-                       save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model, **overrides)
+    run = module.RunConfig(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume,
+                           save_every=1000, eval_every=0)
+    return module.Args(run=run, dataset=module.DatasetConfig(seed_count=2, real=False), init=init, ppo=ppo,
+                       model=model, **overrides)
 
 
 def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):

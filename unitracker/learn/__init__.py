@@ -1,5 +1,6 @@
 """Learners and their parts: actor-critic networks, observation normaliser, rollout storage, PPO, checkpoints,
-data parallelism; the CVAE and MLP students and their online DAgger.
+data parallelism; the CVAE and MLP students and their online DAgger; the residual adaptation; the runner that trains
+each of them.
 
 Imports torch; ``import unitracker`` does not import this package.
 """
@@ -27,6 +28,7 @@ from unitracker.learn.models import (
 )
 from unitracker.learn.normalizer import ObsNormalizer
 from unitracker.learn.ppo import PPO, PPOConfig, Policy, VecEnv
+from unitracker.learn.runner import Learner, RunConfig, Runner, start_session
 from unitracker.learn.storage import RolloutStorage
 from unitracker.learn.student import DeployableStudent, MLPStudent, MLPStudentConfig, StudentArch
 
@@ -47,11 +49,14 @@ __all__ = [
     "CheckpointKind",
     "CheckpointMismatchError",
     "DistributedContext",
+    "Learner",
     "ObsNormalizer",
     "PPOConfig",
     "Policy",
     "RankZeroLogger",
     "RolloutStorage",
+    "RunConfig",
+    "Runner",
     "VecEnv",
     "build_mlp",
     "destroy_distributed",
@@ -63,4 +68,5 @@ __all__ = [
     "load_checkpoint",
     "read_checkpoint",
     "save_checkpoint",
+    "start_session",
 ]

@@ -113,7 +113,11 @@ class DAgger:
         update_count: Calls of :meth:`update` so far (the iteration ``k`` of the mixing schedule).
         ema: With ``ema_decay`` set, the moving average of the network's weights, else ``None``. Its ``count`` is
             the updates averaged (fewer than :attr:`update_count` when it was switched on at a resume).
+        episodes: Rewards and finished episodes since the last update.
     """
+
+    name = "dagger"
+    """Prefix of the learner's scalars (:class:`unitracker.learn.runner.Learner`)."""
 
     def __init__(self, network: nn.Module, teacher: Teacher, env_count: int, config: DAggerConfig = DAggerConfig(),
                  *, device: torch.device | str, distributed: DistributedContext = DistributedContext()) -> None:
@@ -186,6 +190,19 @@ class DAgger:
         """The deployed student's actions [E, A]: deployable observation only, prior mean; records nothing."""
         key = self.config.student_obs_key
         return self.network.deploy(self.normalize(key, obs[key]))
+
+    def evaluation_policies(self) -> dict[str, Callable[[Obs], torch.Tensor]]:
+        """What an evaluation of the run scores: the deployed student (``eval``) and, if one is kept, the moving
+        average of its weights (``eval_ema``, a copy taken now)."""
+        policies = {"eval": self.act_inference}
+        if self.ema is not None:
+            averaged, key = self.ema_deployed(), self.config.student_obs_key
+            policies["eval_ema"] = lambda obs: averaged(obs[key])
+        return policies
+
+    @property
+    def steps_per_env(self) -> int:
+        return self.config.steps_per_env
 
     def deployed(self) -> DeployableStudent:
         """The deployable student (normaliser + network), sharing this learner's modules."""

@@ -137,14 +137,12 @@ class RankZeroLogger:
     """
 
     def __init__(self, context: DistributedContext, log_dir: str | os.PathLike | None = None) -> None:
-        """Open the TensorBoard writer on rank 0 when ``log_dir`` is given."""
+        """A logger whose TensorBoard writer (rank 0, with ``log_dir``) opens at the first scalars: a run that stops
+        before its first iteration leaves no log directory behind."""
         self.context = context
         self.log_dir = log_dir
         self._writer = None
-        if context.is_main and log_dir is not None:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._writer = SummaryWriter(log_dir=os.fspath(log_dir), flush_secs=10)  # a killed run keeps its curves
+        self._closed = False
 
     def print(self, message: str) -> None:
         """Print ``message`` on rank 0 (flushed)."""
@@ -152,14 +150,20 @@ class RankZeroLogger:
             print(message, flush=True)
 
     def scalars(self, values: Mapping[str, float], step: int, *, prefix: str = "") -> None:
-        """Write ``values`` as TensorBoard scalars ``prefix + name`` at ``step`` (rank 0, with a writer)."""
-        if self._writer is None:
+        """Write ``values`` as TensorBoard scalars ``prefix + name`` at ``step`` (rank 0, with a ``log_dir``)."""
+        if not self.context.is_main or self.log_dir is None or self._closed:
             return
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            # Flushed every 10 s: a killed run keeps its curves.
+            self._writer = SummaryWriter(log_dir=os.fspath(self.log_dir), flush_secs=10)
         for name, value in values.items():
             self._writer.add_scalar(prefix + name, value, step)
 
     def close(self) -> None:
-        """Flush and close the writer."""
+        """Flush and close the writer; later scalars are dropped."""
+        self._closed = True
         if self._writer is not None:
             self._writer.close()
             self._writer = None

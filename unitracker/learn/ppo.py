@@ -149,7 +149,11 @@ class PPO:
         generator: The learner's generator on ``device``.
         learning_rate: Current learning rate (a host copy of the device tensor the optimiser reads).
         update_count: Calls of :meth:`update` so far.
+        episodes: Rewards and finished episodes since the last update.
     """
+
+    name = "ppo"
+    """Prefix of the learner's scalars (:class:`unitracker.learn.runner.Learner`)."""
 
     def __init__(self, actor_critic: nn.Module, env_count: int, config: PPOConfig = PPOConfig(), *,
                  device: torch.device | str, distributed: DistributedContext = DistributedContext()) -> None:
@@ -227,6 +231,14 @@ class PPO:
         """Deterministic actions (the policy mean) [E, A]; records nothing."""
         key = self.config.actor_obs_key
         return self.actor_critic.action_mean_std(self.normalize(key, obs[key]))[0]
+
+    def evaluation_policies(self) -> dict[str, Callable[[Obs], torch.Tensor]]:
+        """``{"eval": act_inference}``: what an evaluation of the run scores."""
+        return {"eval": self.act_inference}
+
+    @property
+    def steps_per_env(self) -> int:
+        return self.config.steps_per_env
 
     @torch.no_grad()
     def process_env_step(self, reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,

@@ -37,6 +37,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from unitracker.learn.average import WeightAverage
 from unitracker.learn.checkpoint import from_plain, plain
 from unitracker.learn.cvae import CVAE, CVAEConfig
 from unitracker.learn.distributed import DistributedContext
@@ -47,6 +48,7 @@ from unitracker.learn.student import DeployableStudent, MLPStudent, MLPStudentCo
 
 __all__ = [
     "ResidualConfig",
+    "ResidualLearner",
     "ResidualPolicy",
     "residual_ppo",
     "residual_update",
@@ -189,6 +191,73 @@ def residual_update(ppo: PPO) -> dict[str, float]:
     ppo.actor_critic.update_normalizers(storage.obs[cfg.actor_obs_key], storage.obs[cfg.critic_obs_key],
                                         mask=storage.valid, reduce_sum=ppo.distributed.all_reduce_sum_)
     return stats
+
+
+class ResidualLearner:
+    """PPO on a :class:`ResidualPolicy`, its normalisers folded forward after each update (:func:`residual_update`),
+    and optionally a moving average of the decoder's weights (:class:`~unitracker.learn.average.WeightAverage`):
+    the adaptation's :class:`~unitracker.learn.runner.Learner`.
+
+    Attributes:
+        policy: The adapted policy.
+        ppo: Its PPO learner (:func:`residual_ppo`).
+        ema: The moving average of the decoder's weights (``residual.*``), or ``None``. It never acts in training.
+    """
+
+    name = "ppo"
+    """Prefix of the learner's scalars."""
+
+    def __init__(self, policy: ResidualPolicy, env_count: int, config: PPOConfig, *, ema_decay: float = 0.0,
+                 device: torch.device | str, distributed: DistributedContext = DistributedContext()) -> None:
+        self.policy = policy
+        self.ppo = residual_ppo(policy, env_count, config, device=device, distributed=distributed)
+        self.ema = WeightAverage(policy, ema_decay, prefix="residual.") if ema_decay != 0.0 else None
+
+    @property
+    def steps_per_env(self) -> int:
+        return self.ppo.config.steps_per_env
+
+    def collect(self, env, obs, *, on_step: Callable[[dict], None] | None = None):
+        """:meth:`PPO.collect`."""
+        return self.ppo.collect(env, obs, on_step=on_step)
+
+    def update(self) -> dict[str, float]:
+        """:func:`residual_update`, then the moving average moves."""
+        stats = residual_update(self.ppo)
+        if self.ema is not None:
+            self.ema.update(self.policy)
+        return stats
+
+    def evaluation_policies(self) -> dict[str, Callable]:
+        """The adapted policy ``a_final`` (``eval``) and, if one is kept, the moving average of its decoder
+        (``eval_ema``, a copy taken now); both read the raw deployable observation."""
+        key = self.ppo.config.actor_obs_key
+        policies = {"eval": lambda obs: self.policy(obs[key])}
+        if self.ema is not None:
+            averaged = self.ema.averaged_copy(self.policy)
+            policies["eval_ema"] = lambda obs: averaged(obs[key])
+        return policies
+
+    @torch.no_grad()
+    def residual_rms(self) -> float:
+        """Root mean square of ``ã`` over the last rollout's valid states (this process), with the updated
+        decoder."""
+        storage = self.ppo.storage
+        residual = self.policy.residual_action(storage.obs[self.ppo.config.actor_obs_key][storage.valid])
+        return float(residual.square().mean().sqrt()) if residual.numel() else 0.0
+
+    def restart_episodes(self) -> None:
+        self.ppo.restart_episodes()
+
+    def state_dict(self) -> dict[str, Any]:
+        """:meth:`PPO.state_dict`, and the moving average (``ema``) if one is kept."""
+        return self.ppo.state_dict() | ({} if self.ema is None else {"ema": self.ema.state_dict()})
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict`; a moving average this learner keeps and ``state`` lacks starts over."""
+        self.ppo.load_state_dict(state)
+        if self.ema is not None:
+            self.ema.load_state_dict(state.get("ema"), self.policy)
 
 
 # The frozen student in checkpoints ---------------------------------------------------------------------------------

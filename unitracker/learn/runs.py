@@ -13,9 +13,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NamedTuple
 
 import torch
 
@@ -23,18 +21,13 @@ from unitracker.learn.distributed import DistributedContext, init_distributed
 
 __all__ = [
     "RUN_CHECKPOINT",
-    "IterationTimes",
     "RolloutTally",
     "RunDirError",
     "announce_run_dir",
-    "budget_exhausted",
     "keep_checkpoint",
     "prepare_run_dir",
-    "progress",
     "rank_checkpoint",
     "start_process",
-    "synchronize",
-    "train_iteration",
 ]
 
 
@@ -141,7 +134,6 @@ class RolloutTally:
         self.dones.zero_()
         return out
 
-
     def invalid_message(self, iteration: int) -> str | None:
         """A line for the log when the last counted rollout held invalid transitions (else None)."""
         if not self.invalid_counts:
@@ -175,63 +167,6 @@ def keep_checkpoint(path: str | os.PathLike, iteration: int) -> Path:
     return kept
 
 
-def budget_exhausted(context, started: float, last_iteration_s: float, budget_s: float | None) -> bool:
-    """Whether the next iteration would end past ``budget_s`` of wall time since ``started``, agreed by all ranks
-    (one rank stopping alone would leave the others waiting in a collective)."""
-    if budget_s is None:
-        return False
-    over = torch.tensor(float(time.perf_counter() - started + last_iteration_s > budget_s), device=context.device)
-    context.all_reduce_sum_(over)
-    return over.item() > 0
-
-
-class IterationTimes(NamedTuple):
-    """Wall times [s, ``time.perf_counter``] of one training iteration: its start, the rollout collected, the learner
-    updated (both after a device sync)."""
-
-    start: float
-    collected: float
-    learned: float
-
-    @property
-    def seconds(self) -> float:
-        return self.learned - self.start
-
-
-def train_iteration(env, obs, collect: Callable, update: Callable[[], dict[str, Any]],
-                    device: torch.device) -> tuple[Any, dict[str, Any], IterationTimes]:
-    """One iteration of on-policy training: ``collect(env, obs)`` runs a rollout and returns the last observation,
-    ``update()`` learns from it and returns its statistics; then the envs draw their next randomisation and the
-    adaptive start sampler folds in the rollout's failures. Returns the observation, the statistics and the times."""
-    start = time.perf_counter()
-    obs = collect(env, obs)
-    synchronize(device)
-    collected = time.perf_counter()
-    stats = update()
-    env.apply_randomization()
-    env.sampler.update()
-    synchronize(device)
-    return obs, stats, IterationTimes(start, collected, time.perf_counter())
-
-
-def perf_scalars(samples: int, start: float, collected: float, learned: float) -> dict[str, float]:
-    """Samples per second of one iteration: overall, of the collection and of the learning phase (wall times)."""
-    return {"perf/samples_per_s": samples / (learned - start),
-            "perf/collect_samples_per_s": samples / (collected - start),
-            "perf/learn_samples_per_s": samples / (learned - collected)}
-
-
-def progress(iterable, *, enabled: bool, desc: str):
-    """A tqdm progress bar over ``iterable`` when enabled and tqdm is installed."""
-    if not enabled:
-        return iterable
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return iterable
-    return tqdm(iterable, desc=desc, unit="it")
-
-
 def start_process(device: str, *, tf32: bool) -> DistributedContext:
     """Set a training process's torch numerics, then join the data-parallel group (or run alone).
 
@@ -244,9 +179,3 @@ def start_process(device: str, *, tf32: bool) -> DistributedContext:
     torch.backends.cuda.matmul.allow_tf32 = tf32
     torch.backends.cudnn.allow_tf32 = tf32
     return init_distributed(device=device)
-
-
-def synchronize(device: torch.device) -> None:
-    """Wait for the device (so wall times measure finished work)."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
