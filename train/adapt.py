@@ -186,7 +186,7 @@ def main(args: Args) -> None:
     run_config = {"args": plain(args), "env": plain(config), "clips": clip_names,
                   "student_digest": None if record is None else record["digest"]}
     runner = Runner(session, env, learner, layout=adapt_layout(obs_layout, from_scratch=args.from_scratch),
-                    config=run_config, extra={"student": record},
+                    run_config=run_config, extra={"student": record},
                     penalty_scale=args.curriculum.start if use_curriculum else 1.0,
                     curriculum=args.curriculum if use_curriculum else None,
                     evaluator=partial(sweep_evaluator, env, library, library.clip_count, noise_level=args.noise_level),

@@ -130,7 +130,7 @@ def main(args: Args) -> None:
             raise ValueError(f"{args.run.resume} was distilled from another teacher than {args.teacher}")
 
     runner = Runner(session, env, dagger, layout=student_layout(obs_layout, args.arch),
-                    config={"args": plain(args), "env": plain(config), "teacher_digest": teacher_digest},
+                    run_config={"args": plain(args), "env": plain(config), "teacher_digest": teacher_digest},
                     extra={"teacher_digest": teacher_digest},
                     evaluator=partial(sweep_evaluator, env, library, args.eval_clips, noise_level=args.noise_level),
                     baseline=("eval_teacher", teacher.act_inference), desc="student")

@@ -96,7 +96,7 @@ def main(args: Args) -> None:
         changed = _changed_fields(initial.config.get("env", {}).get("reward", {}), plain(args.reward))
         if changed:
             log.print(f"the reward table differs from the one it was trained with: {', '.join(changed)}")
-    runner = Runner(session, env, ppo, layout=layout, config={"args": plain(args), "env": plain(config)},
+    runner = Runner(session, env, ppo, layout=layout, run_config={"args": plain(args), "env": plain(config)},
                     penalty_scale=args.curriculum.start, curriculum=args.curriculum,
                     evaluator=partial(sweep_evaluator, env, library, args.eval_clips), portable=True, desc="teacher")
     if args.run.resume is not None:

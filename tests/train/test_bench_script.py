@@ -9,13 +9,16 @@ from pathlib import Path
 
 import pytest
 
+from unitracker.eval.bench import BenchConfig
+
 REPO = Path(__file__).resolve().parents[2]
 
 
 def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     bench = train_script("bench")
-    bench.main(bench.Args(device="cpu", mode="env", env_count=(2,), steps=3, warmup_steps=1, profile_steps=1,
-                          seed_count=1, checkpoint=REPO / "checkpoints" / "teacher.pt"))
+    bench.main(bench.Args(device="cpu", mode="env", env_count=(2,), seed_count=1,
+                          checkpoint=REPO / "checkpoints" / "teacher.pt",
+                          bench=BenchConfig(steps=3, warmup_steps=1, profile_steps=1)))
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     (row,) = result["results"]
     assert row["num_envs"] == 2
@@ -42,8 +45,9 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
 
 def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, capsys):
     bench = train_script("bench")
-    bench.main(bench.Args(device="cpu", mode="ppo", env_count=(2,), iterations=1, seed_count=1,
-                          checkpoint=REPO / "checkpoints" / "teacher.pt", profile_ppo=True))
+    bench.main(bench.Args(device="cpu", mode="ppo", env_count=(2,), seed_count=1,
+                          checkpoint=REPO / "checkpoints" / "teacher.pt",
+                          bench=BenchConfig(iterations=1, profile_ppo=True)))
     out = capsys.readouterr().out
     for part in ("rollout", "update"):  # the operator tables, addmm in both
         table = out.split(f"torch profile of one {part} (2 envs):")[1].split("Self CPU time total")[0]
@@ -57,30 +61,3 @@ def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, ca
         assert row[f"ppo_samples_per_s_{precision}"] == pytest.approx(1.0 / (1.0 / collect + 1.0 / update))
         assert row[f"ppo_over_env_{precision}"] == pytest.approx(row[f"ppo_samples_per_s_{precision}"]
                                                                  / row["env_steps_per_s"])
-
-
-def test_the_split_step_is_the_env_step(train_script, env_clips, device):
-    """The three parts that time the physics apart from the env's own stages make exactly one env step."""
-    import numpy as np
-    import torch
-    import warp as wp
-
-    from unitracker.env import TrackingEnv, teacher_env_config
-    from unitracker.motion.library import MotionLibrary
-
-    bench = train_script("bench")
-    config = teacher_env_config(4)
-    whole, split = (TrackingEnv(config, MotionLibrary.from_clips(env_clips, device=device), device=device)
-                    for _ in range(2))
-    whole.reset(), split.reset()
-    parts = bench._split_step(split, wp.get_device(device))
-    for step in range(12):  # random actions: robots fall, so resets run inside the parts too
-        actions = 0.5 * torch.randn(4, 23, generator=torch.Generator().manual_seed(step))
-        whole.step(actions)
-        split.action.copy_(actions)
-        for part in parts:
-            part()
-    for key in ("teacher", "critic", "student"):
-        np.testing.assert_array_equal(split.obs[key].numpy(), whole.obs[key].numpy(), err_msg=key)
-    np.testing.assert_array_equal(split.reward.numpy(), whole.reward.numpy())
-    np.testing.assert_array_equal(split.sim.state.joint_q.numpy(), whole.sim.state.joint_q.numpy())

@@ -4,7 +4,7 @@ The teacher (PPO), the students (DAgger) and the adaptation (the residual learne
 
     session = start_session(args.run, device=device, root=Path("runs/teacher"))   # process, run dir, log
     env, learner = ...                                                              # the script's setup
-    runner = Runner(session, env, learner, layout=..., config=..., evaluator=...)
+    runner = Runner(session, env, learner, layout=..., run_config=..., evaluator=...)
     if args.run.resume is not None:
         runner.resume(args.run.resume)
     result = runner.run()
@@ -197,7 +197,7 @@ class Runner:
         env: The training env (:class:`unitracker.env.TrackingEnv`).
         learner: What learns.
         layout: The checkpoint layout (:func:`unitracker.learn.checkpoint.teacher_layout`, ...).
-        config: The run's configuration as plain data: ``config.json`` and every checkpoint's ``config``.
+        run_config: The run's configuration as plain data: ``config.json`` and every checkpoint's ``config``.
         extra: What the script adds to every checkpoint's ``extra`` (a student's teacher digest, ...).
         penalty_scale: The env's penalty scale (``None``: not scheduled, not saved).
         curriculum: Moves :attr:`penalty_scale` after each iteration (``None``: it stays).
@@ -205,12 +205,13 @@ class Runner:
         train_wall_s: Wall time of the training iterations so far [s].
     """
 
-    def __init__(self, session: Session, env, learner: Learner, *, layout: Mapping[str, str], config: dict[str, Any],
-                 extra: Mapping[str, Any] | None = None, penalty_scale: float | None = None,
+    def __init__(self, session: Session, env, learner: Learner, *, layout: Mapping[str, str],
+                 run_config: dict[str, Any], extra: Mapping[str, Any] | None = None, penalty_scale: float | None = None,
                  curriculum: Curriculum | None = None, evaluator: Callable[[], Evaluate] | None = None,
                  baseline: tuple[str, Policy] | None = None, scalars: Callable[[], dict[str, float]] | None = None,
                  portable: bool = False, keep_train_wall: bool = False, desc: str = "train") -> None:
-        """
+        """Hold what the run needs; nothing runs before :meth:`run` (or :meth:`resume`).
+
         Args:
             penalty_scale: The penalty scale to start from (``None``: the env's own, not scheduled).
             curriculum: Moves the penalty scale by the episode length after each iteration (``None``: fixed).
@@ -228,7 +229,7 @@ class Runner:
         self.env = env
         self.learner = learner
         self.layout = dict(layout)
-        self.config = config
+        self.run_config = run_config
         self.extra = dict(extra or {})
         self.penalty_scale = penalty_scale
         self.curriculum = curriculum
@@ -278,7 +279,7 @@ class Runner:
         if context.is_main:
             announce_run_dir(session.run_dir, overwrite=cfg.overwrite,
                              defaulted=cfg.run_dir is None and cfg.resume is None, log=log)
-            (session.run_dir / "config.json").write_text(json.dumps(self.config, indent=1))
+            (session.run_dir / "config.json").write_text(json.dumps(self.run_config, indent=1))
         evaluate = self.evaluator() if self.evaluator is not None and cfg.eval_every > 0 and context.is_main else None
         baseline = self.baseline
         tally = RolloutTally(env.reward_term_names, session.device)
@@ -344,12 +345,13 @@ class Runner:
         if self.penalty_scale is not None:
             extra["penalty_scale"] = self.penalty_scale
         path = save_checkpoint(rank_checkpoint(session.run_dir / RUN_CHECKPOINT, context.rank),
-                               iteration=self.iteration, learner=learner, layout=self.layout, config=self.config,
+                               iteration=self.iteration, learner=learner, layout=self.layout, config=self.run_config,
                                extra={"env": env_state, **extra})
         if context.is_main and self.portable:
             # The same learner without the env arrays (~44 kB per env): small enough to move between machines.
             save_checkpoint(session.run_dir / PORTABLE_CHECKPOINT, iteration=self.iteration, learner=learner,
-                            layout=self.layout, config=self.config, extra={"sampler": env_state["sampler"], **extra})
+                            layout=self.layout, config=self.run_config,
+                            extra={"sampler": env_state["sampler"], **extra})
         if context.is_main and cfg.keep_every > 0 and self.iteration % cfg.keep_every == 0:
             keep_checkpoint(path, self.iteration)
         return path
