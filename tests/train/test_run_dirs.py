@@ -69,8 +69,9 @@ def test_the_teacher_script_refuses_before_any_work(tmp_path, train_script, monk
 
     monkeypatch.setattr(module, "default_dataset", no_work)
     with pytest.raises(RunDirError):
-        module.main(module.Args(device="cpu", env_count=8, iterations=2, save_every=1, run_dir=tmp_path / "R"))
+        module.main(module.Args(run=module.RunConfig(device="cpu", env_count=8, iterations=2, save_every=1,
+                                                     run_dir=tmp_path / "R")))
     assert checkpoint.read_bytes() == before
     monkeypatch.chdir(tmp_path)
-    assert module.Args().run_dir is None and module.RUNS_ROOT == Path("runs/teacher")
+    assert module.Args().run.run_dir is None and module.RUNS_ROOT == Path("runs/teacher")
     assert not os.path.exists("runs")  # nothing was made by building Args

@@ -365,7 +365,8 @@ class DAgger:
         stored_valid = max(totals["stored_valid"], 1.0)
         stats.update(grad_norm=grad_norm, rollout_action_error=totals["error_sum"] / stored_valid,
                      teacher_step_fraction=totals["mixed_count"] / stored_valid, teacher_mix=teacher_mix,
-                     action_std_mean=action_std, **EpisodeStatistics.means(totals, totals["transition_count"]))
+                     action_std_mean=action_std, **EpisodeStatistics.means(
+                         totals, valid_count=totals["valid_count"], transition_count=totals["transition_count"]))
         return stats
 
     # Checkpoint state ------------------------------------------------------------------------------------------

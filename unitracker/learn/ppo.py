@@ -501,7 +501,8 @@ class PPO:
         grad_norm_mean, learning_rate, *rollout_values = values[len(_STAT_NAMES):]
         totals = dict(zip(_ROLLOUT_NAMES, rollout_values))
         stats.update(grad_norm=grad_norm_mean, learning_rate=learning_rate,
-                     **EpisodeStatistics.means(totals, totals["transition_count"]),
+                     **EpisodeStatistics.means(totals, valid_count=totals["stored_valid_count"],
+                                               transition_count=totals["transition_count"]),
                      action_std_mean=totals["action_std_sum"] / max(totals["stored_valid_count"], 1.0))
         return stats
 

@@ -1,4 +1,6 @@
-"""Run directories, and the small helpers of a training process.
+"""Run directories, and the small parts of a training process: its torch numerics (:func:`start_process`), the
+tally of reward terms and done reasons over a rollout (:class:`RolloutTally`), the files of each rank and the kept
+checkpoints.
 
 Run directories: a run writes its checkpoints, logs and config into one directory. With no ``--run-dir`` a script
 makes a new one per run, ``<root>/<YYYYmmdd-HHMMSS>`` (local time; ``-2``, ``-3``, ... when two runs start within one

@@ -326,13 +326,14 @@ class EpisodeStatistics:
         self.episode_length.copy_(episode_length)
 
     @staticmethod
-    def means(totals: Mapping[str, float], transition_count: float) -> dict[str, float]:
-        """``reward_mean`` (per valid transition), ``invalid_fraction`` (of ``transition_count``),
-        ``episode_return_mean`` and ``episode_length_mean`` (NaN if no episode ended) of summed ``NAMES``."""
+    def means(totals: Mapping[str, float], *, valid_count: float, transition_count: float) -> dict[str, float]:
+        """``reward_mean`` (per valid transition counted), ``invalid_fraction`` (``1 - valid_count /
+        transition_count``), ``episode_return_mean`` and ``episode_length_mean`` (NaN if no episode ended) of summed
+        ``NAMES`` (``totals``) and the learner's counts of the rollout it stored."""
         episodes = totals["episode_count"]
         return {
             "reward_mean": totals["reward_sum"] / max(totals["valid_count"], 1.0),
-            "invalid_fraction": 1.0 - totals["valid_count"] / max(transition_count, 1.0),
+            "invalid_fraction": 1.0 - valid_count / max(transition_count, 1.0),
             "episode_return_mean": totals["episode_return_sum"] / episodes if episodes > 0 else math.nan,
             "episode_length_mean": totals["episode_length_sum"] / episodes if episodes > 0 else math.nan,
         }
