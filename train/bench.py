@@ -26,6 +26,7 @@ import warp as wp
 
 from unitracker import checks
 from unitracker.eval.bench import BenchConfig, Mode, run_benchmark
+from unitracker.motion.dataset import DatasetConfig
 
 
 @dataclass(frozen=True)
@@ -36,8 +37,9 @@ class Args:
     """World counts to measure, one simulator (and env) each."""
     mode: Mode = "physics"
     """What a step contains."""
-    seed_count: int = 25
-    """Generator seeds per family of the procedural dataset (``env``, ``reference`` and ``ppo`` modes)."""
+    dataset: Annotated[DatasetConfig, tyro.conf.arg(name="")] = DatasetConfig(real=False)
+    """The clips of ``env``, ``reference`` and ``ppo`` modes (their train split; ``--seed-count``, ``--corpus``,
+    ...)."""
     checkpoint: Path | None = None
     """``env`` mode: a checkpoint whose policy also drives the env (teacher, student or adapted); ``ppo`` mode: a
     teacher checkpoint whose networks and normalisers start the learner (else fresh networks)."""
@@ -52,11 +54,11 @@ def main(args: Args) -> None:
     config = args.bench
     checks.require_positive(steps=config.steps, iterations=config.iterations, future_count=config.future_count,
                             gain_scale=config.gain_scale, env_count=min(args.env_count, default=0))
-    checks.require_non_negative(warmup_steps=config.warmup_steps, profile_steps=config.profile_steps,
-                                seed_count=args.seed_count)
+    checks.require_non_negative(warmup_steps=config.warmup_steps, profile_steps=config.profile_steps)
+    checks.require_dataset(args.dataset)
     checks.require_file("checkpoint", args.checkpoint)
     wp.config.log_level = logging.WARNING  # no Warp banner, no per-module load lines
-    result = run_benchmark(args.mode, config, device=device, env_counts=args.env_count, seed_count=args.seed_count,
+    result = run_benchmark(args.mode, config, device=device, env_counts=args.env_count, dataset=args.dataset,
                            checkpoint=args.checkpoint, out=lambda text: print(text, flush=True))
     print(json.dumps(result))
 

@@ -10,13 +10,15 @@ from pathlib import Path
 import pytest
 
 from unitracker.eval.bench import BenchConfig
+from unitracker.motion.dataset import DatasetConfig
 
 REPO = Path(__file__).resolve().parents[2]
+ONE_SEED = DatasetConfig(seed_count=1, real=False)
 
 
 def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
     bench = train_script("bench")
-    bench.main(bench.Args(device="cpu", mode="env", env_count=(2,), seed_count=1,
+    bench.main(bench.Args(device="cpu", mode="env", env_count=(2,), dataset=ONE_SEED,
                           checkpoint=REPO / "checkpoints" / "teacher.pt",
                           bench=BenchConfig(steps=3, warmup_steps=1, profile_steps=1)))
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -45,7 +47,7 @@ def test_env_mode_with_a_policy_reports_both_regimes(train_script, capsys):
 
 def test_ppo_mode_times_rollout_and_update_beside_the_env_alone(train_script, capsys):
     bench = train_script("bench")
-    bench.main(bench.Args(device="cpu", mode="ppo", env_count=(2,), seed_count=1,
+    bench.main(bench.Args(device="cpu", mode="ppo", env_count=(2,), dataset=ONE_SEED,
                           checkpoint=REPO / "checkpoints" / "teacher.pt",
                           bench=BenchConfig(iterations=1, profile_ppo=True)))
     out = capsys.readouterr().out

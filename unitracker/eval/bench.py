@@ -41,6 +41,7 @@ import numpy as np
 import warp as wp
 
 from unitracker.learn.ppo import PPOConfig
+from unitracker.motion.dataset import DatasetConfig
 from unitracker.sim import SimConfig, Simulator
 
 __all__ = ["BenchConfig", "Mode", "SolverLoad", "measure_env", "measure_physics", "measure_policy_env", "measure_ppo",
@@ -152,12 +153,12 @@ def measure_physics(config: BenchConfig, device: str, world_count: int, gain_sca
     return result
 
 
-def train_library(seed_count: int, device):
-    """The motion library of the default dataset's train split (procedural clips only) on ``device``."""
-    from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
+def train_library(dataset: DatasetConfig, device):
+    """The motion library of the train split of ``dataset`` on ``device``."""
+    from unitracker.motion.dataset import Split, default_dataset
     from unitracker.motion.library import MotionLibrary
 
-    dataset = default_dataset(DatasetConfig(seed_count=seed_count, real=False))
+    dataset = default_dataset(dataset)
     return MotionLibrary.from_clips(dataset.split_clips(Split.TRAIN), device=device)
 
 
@@ -498,10 +499,11 @@ def _ppo_rows(r: dict, checkpoint: Path | None) -> list[str]:
         for name in ("fp32", "tf32"))]
 
 
-def run_benchmark(mode: Mode, config: BenchConfig, *, device: str, env_counts: tuple[int, ...], seed_count: int,
-                  checkpoint: Path | None = None, out: Callable[[str], None] = print) -> dict:
-    """Measure ``mode`` at each of ``env_counts`` (``env``, ``reference`` and ``ppo`` modes on the train split of the
-    default dataset at ``seed_count`` seeds), writing a header and each world count's rows to ``out`` as soon as they
+def run_benchmark(mode: Mode, config: BenchConfig, *, device: str, env_counts: tuple[int, ...],
+                  dataset: DatasetConfig = DatasetConfig(real=False), checkpoint: Path | None = None,
+                  out: Callable[[str], None] = print) -> dict:
+    """Measure ``mode`` at each of ``env_counts`` (``env``, ``reference`` and ``ppo`` modes on the train split of
+    ``dataset``), writing a header and each world count's rows to ``out`` as soon as they
     are measured (a run cut short keeps them).
 
     Returns:
@@ -517,7 +519,7 @@ def run_benchmark(mode: Mode, config: BenchConfig, *, device: str, env_counts: t
                   f"{'envs':>7} {'physics steps/s':>16} {'control steps/s':>16} {'ms/control step':>16} {'GPU MB':>8}"]
         rows = _physics_rows
     else:
-        library = train_library(seed_count, device)
+        library = train_library(dataset, device)
         out(f"motion library: {library.describe()}")
         if mode == "env":
             measure = lambda n: measure_env(config, str(device), n, library, checkpoint=checkpoint)  # noqa: E731
