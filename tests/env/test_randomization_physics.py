@@ -10,7 +10,7 @@ import torch
 
 from unitracker.env import TrackingEnv, teacher_env_config
 from unitracker.env.config import RandomizationConfig
-from unitracker.kernels.layout import PRIVILEGED_ACTION_DELAY
+from unitracker.layout import PRIVILEGED_ACTION_DELAY
 from unitracker.motion.library import MotionLibrary
 
 ENV_COUNT = 4

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from unitracker.env import TrackingEnv, teacher_env_config
-from unitracker.kernels.layout import PROPRIO_LAST_ACTION, TEACHER_LAST_ACTION
+from unitracker.layout import PROPRIO_LAST_ACTION, TEACHER_LAST_ACTION
 from unitracker.kernels.terminations import DoneReason
 from unitracker.motion.library import MotionLibrary
 

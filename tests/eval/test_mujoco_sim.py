@@ -28,7 +28,7 @@ from unitracker.eval.mujoco_sim import (
     gap_table,
 )
 from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx
-from unitracker.kernels.layout import JOINT_COUNT, PROPRIO_SIZE, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_QUAT
+from unitracker.layout import JOINT_COUNT, PROPRIO_SIZE, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_QUAT
 
 OBS_ATOL = 1e-4
 """Host (float64) vs Warp (float32) observation; the quantities are O(1) to O(10)."""

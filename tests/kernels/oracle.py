@@ -1,7 +1,7 @@
 """NumPy oracles shared by the kernel tests: quaternion and frame helpers, random scenes, and scene transforms.
 
 Everything is float64 NumPy, written from the kernels' docstrings and the named offsets of
-:mod:`unitracker.kernels.layout`, independent of the kernel code.
+:mod:`unitracker.layout`, independent of the kernel code.
 Quaternions are (x, y, z, w) and rotate body-frame vectors into the world frame, as in
 :mod:`unitracker.kernels.math`. Leading axes broadcast.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from unitracker import robot
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     BODY_COUNT,
     ROOT_ANG_VEL,
     ROOT_COORD_COUNT,
@@ -20,7 +20,7 @@ from unitracker.kernels.layout import (
     ROOT_POS,
     ROOT_QUAT,
 )
-from unitracker.kernels.layout import JOINT_COUNT as ACTUATED_COUNT
+from unitracker.layout import JOINT_COUNT as ACTUATED_COUNT
 
 JOINT_COUNT = len(robot.JOINT_NAMES)
 """All joints of a reference (29); the robot actuates :data:`ACTUATED_COUNT` (23) of them."""

@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from unitracker.env.config import EnvConfig
-from unitracker.kernels.layout import BODY_COUNT, JOINT_COUNT, ROOT_DOF_COUNT, ObsLayout
+from unitracker.layout import BODY_COUNT, JOINT_COUNT, ROOT_DOF_COUNT, ObsLayout
 from unitracker.kernels.types import TrackingData, TrackingModel
 
 

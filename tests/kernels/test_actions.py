@@ -10,7 +10,7 @@ import warp as wp
 
 from structs import tracking_data, tracking_model
 from unitracker.kernels.actions import apply_actions, check_actions
-from unitracker.kernels.layout import JOINT_COUNT, ROOT_COORD_COUNT
+from unitracker.layout import JOINT_COUNT, ROOT_COORD_COUNT
 from unitracker.kernels.reset import clear_env_buffers
 
 TOLERANCE = 1e-5

@@ -25,7 +25,7 @@ from oracle import (
     rotation_6d,
 )
 from structs import tracking_data, tracking_model
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     CRITIC_FEET_FORCE,
     CRITIC_SIZE,
     FEET_COUNT,

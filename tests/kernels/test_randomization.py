@@ -17,7 +17,7 @@ from oracle import BODY_COUNT
 from structs import tracking_data
 from unitracker import robot
 from unitracker.env.config import RandomizationConfig
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     PRIVILEGED_ACTION_DELAY,
     PRIVILEGED_COM_OFFSET,
     PRIVILEGED_FRICTION,

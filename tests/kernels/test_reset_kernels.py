@@ -9,7 +9,7 @@ import warp as wp
 
 from oracle import BODY_COUNT, quat_rotate, random_scene
 from structs import tracking_data, tracking_model
-from unitracker.kernels.layout import ROOT_COORD_COUNT, ROOT_DOF_COUNT
+from unitracker.layout import ROOT_COORD_COUNT, ROOT_DOF_COUNT
 from unitracker.kernels.reference import ReferenceBuffers, ReferenceConfig
 from unitracker.kernels.reset import advance_episode, clear_env_buffers, reference_joint_state
 from unitracker.kernels.state import RobotState, update_robot_state

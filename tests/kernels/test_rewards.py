@@ -13,7 +13,7 @@ from oracle import ACTUATED_COUNT, BODY_COUNT, quat_angle_between, quat_multiply
 from structs import tracking_data, tracking_model
 from unitracker import robot
 from unitracker.env.config import RewardConfig
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     CURRICULUM_TERMS,
     REWARD_TERM_NAMES,
     ROOT_COORD_COUNT,

@@ -344,7 +344,7 @@ def make_random_teacher(env) -> PPO:
     noise): the distillation error can go to the noise floor. Its normaliser is fitted on a short zero-action run,
     as a trained teacher's would be.
     """
-    from unitracker.kernels.layout import TEACHER_JOINT_POS
+    from unitracker.layout import TEACHER_JOINT_POS
 
     layout = env.obs_layout
     nets = ActorCriticConfig(actor_hidden_dims=(64,), critic_hidden_dims=(16,), actor_output_gain=0.5)

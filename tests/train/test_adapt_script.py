@@ -16,9 +16,9 @@ from scripts import run_train
 from state_compare import assert_states_equal
 from unitracker.env import EnvConfig
 from unitracker.learn import DAgger, save_checkpoint
-from unitracker.learn.checkpoint import strip_checkpoint
-from unitracker.learn.residual import adapt_layout, load_adapted, student_digest
-from unitracker.learn.runs import load_student, plain, student_layout
+from unitracker.learn.checkpoint import adapt_layout, load_adapted, load_student, plain, read_checkpoint, student_layout
+from unitracker.learn.residual import student_digest
+from unitracker.learn.shipping import strip_checkpoint
 from unitracker.learn.student import MLPStudentConfig, StudentArch, build_student_network
 from unitracker.motion.dataset import Dataset
 
@@ -38,13 +38,14 @@ def adapt_module(train_script):
 def student_checkpoint(tmp_path_factory, train_script) -> Path:
     """A student checkpoint as train/student.py writes it, with an untrained tiny MLP student."""
     student_module = train_script("student")
-    args = student_module.Args(arch=StudentArch.MLP, device="cpu", env_count=4, mlp=MLPStudentConfig(hidden_dims=(32,)))
+    args = student_module.Args(arch=StudentArch.MLP, run=student_module.RunConfig(device="cpu", env_count=4),
+                               mlp=MLPStudentConfig(hidden_dims=(32,)))
     network = build_student_network(args.arch, teacher_obs_dim=LAYOUT.teacher_size,
                                     student_obs_dim=LAYOUT.student_size,
                                     proprio_dim=LAYOUT.history_length * LAYOUT.proprio_size,
                                     action_dim=LAYOUT.joint_count, mlp=args.mlp,
                                     generator=torch.Generator().manual_seed(5))
-    dagger = DAgger(network, lambda obs: None, args.env_count, args.dagger, device="cpu")
+    dagger = DAgger(network, lambda obs: None, args.run.env_count, args.dagger, device="cpu")
     with torch.no_grad():  # a normaliser that is not the identity, so the raw-observation path matters
         dagger.normalizers["student"].update(torch.randn(64, LAYOUT.student_size,
                                                          generator=torch.Generator().manual_seed(6)) * 2.0 + 1.0)
@@ -69,7 +70,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     assert config["env"]["randomization"]["dynamics"] and config["env"]["penalty_scale"] == 1.0
     assert list((split / "tensorboard").glob("events.out.tfevents.*"))
 
-    raw = torch.load(split / "checkpoint.pt", weights_only=True)
+    raw = read_checkpoint(split / "checkpoint.pt")
     assert raw["iteration"] == 1 and raw["layout"]["adapt"] == "residual" and raw["learner"]["update_count"] == 1
     assert not any(key.startswith("student") for key in raw["learner"]["actor_critic"])
     student = load_student(student_checkpoint, LAYOUT, "cpu")
@@ -98,8 +99,8 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     straight = tmp_path / "straight"
     adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--student", str(student_checkpoint), "--run-dir",
                                                         str(straight), "--iterations", "2", "--eval-every", "0"]))
-    a = torch.load(straight / "checkpoint.pt", weights_only=True)
-    b = torch.load(split / "checkpoint.pt", weights_only=True)
+    a = read_checkpoint(straight / "checkpoint.pt")
+    b = read_checkpoint(split / "checkpoint.pt")
     assert a["iteration"] == b["iteration"] == 2 and b["learner"]["update_count"] == 2
     assert_states_equal(a["learner"], b["learner"], "learner")
     assert_states_equal(a["extra"]["env"], b["extra"]["env"], "env")
@@ -120,7 +121,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
 
     with pytest.raises(SystemExit, match="another student"):
         other = tmp_path / "other_student.pt"
-        state = torch.load(student_checkpoint, weights_only=True)
+        state = read_checkpoint(student_checkpoint)
         state["learner"]["network"]["mlp.0.bias"] += 1.0
         torch.save(state, other)
         adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--student", str(other), "--run-dir",
@@ -132,7 +133,7 @@ def test_adapt_trains_evaluates_resumes_bitwise_and_plays(tmp_path, adapt_module
     scratch = tmp_path / "scratch"
     adapt_module.main(tyro.cli(adapt_module.Args, args=[*TINY, "--from-scratch", "--run-dir", str(scratch),
                                                         "--iterations", "1", "--eval-every", "0"]))
-    raw = torch.load(scratch / "checkpoint.pt", weights_only=True)
+    raw = read_checkpoint(scratch / "checkpoint.pt")
     assert raw["layout"] == adapt_layout(LAYOUT, from_scratch=True) and raw["extra"]["student"] is None
     # From scratch the penalties start at the curriculum's scale; adaptation keeps them at full scale.
     assert raw["extra"]["penalty_scale"] < 1.0 and b["extra"]["penalty_scale"] == 1.0

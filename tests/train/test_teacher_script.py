@@ -7,15 +7,17 @@ from pathlib import Path
 
 import torch
 
-from unitracker.learn.checkpoint import load_checkpoint
+from unitracker.learn.checkpoint import load_checkpoint, read_checkpoint
 
 
 
 def _args(module, run_dir: Path, iterations: int, resume: Path | None = None, init: Path | None = None, **overrides):
     ppo = dataclasses.replace(module.PPOConfig(), steps_per_env=8, mini_batch_count=2, epoch_count=2)
     model = module.ActorCriticConfig(actor_hidden_dims=(32,), critic_hidden_dims=(32,))
-    return module.Args(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume, init=init,
-                       save_every=1000, eval_every=0, seed_count=2, ppo=ppo, model=model, **overrides)
+    run = module.RunConfig(device="cpu", env_count=4, iterations=iterations, run_dir=run_dir, resume=resume,
+                           save_every=1000, eval_every=0)
+    return module.Args(run=run, dataset=module.DatasetConfig(seed_count=2, real=False), init=init, ppo=ppo,
+                       model=model, **overrides)
 
 
 def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
@@ -27,7 +29,7 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     module.main(_args(module, tmp_path / "resumed", 3, resume=first))
 
     def learner(run: str):
-        env_layout = torch.load(tmp_path / run / "checkpoint.pt", weights_only=True)["layout"]
+        env_layout = read_checkpoint(tmp_path / run / "checkpoint.pt")["layout"]
         return load_checkpoint(tmp_path / run / "checkpoint.pt", layout=env_layout, restore_global_rng=False)
 
     straight, resumed = learner("straight"), learner("resumed")
@@ -55,9 +57,9 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path, train_script, capsys):
     assert split.learner["episode_length"].max() > 8 >= from_portable.learner["episode_length"].max()
 
     # Stripped for shipping: loads as the same teacher, is smaller, and holds nothing to resume from.
-    from unitracker.kernels.layout import ObsLayout
-    from unitracker.learn.checkpoint import strip_checkpoint
-    from unitracker.learn.runs import load_teacher
+    from unitracker.layout import ObsLayout
+    from unitracker.learn.checkpoint import load_teacher
+    from unitracker.learn.shipping import strip_checkpoint
 
     full = tmp_path / "straight" / "checkpoint.pt"
     shipped = strip_checkpoint(full, tmp_path / "shipped" / "teacher.pt")

@@ -28,7 +28,7 @@ from unitracker.kernels import actions as actions_k
 from unitracker.kernels import observations as obs_k
 from unitracker.kernels import randomization as dr_k
 from unitracker.kernels import reset as reset_k
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     PRIVILEGED_FRICTION,
     PRIVILEGED_KD_SCALE,
     PRIVILEGED_KP_SCALE,

@@ -1,7 +1,7 @@
 """The deployable (student) observation computed on the host, from a plain-MuJoCo state and a motion clip.
 
 The same quantities as :mod:`unitracker.kernels.observations` (student), in NumPy, for one robot, in the layout of
-:mod:`unitracker.kernels.layout`. The proprio history is kept here: oldest first, refilled with the first step after a
+:mod:`unitracker.layout`. The proprio history is kept here: oldest first, refilled with the first step after a
 reset. The ``K`` future reference frames are sampled from the clip as :mod:`unitracker.kernels.reference` does: lerp
 of positions and velocities, shortest-arc slerp of orientations, clamped at the clip's ends, frame times read their
 frame exactly.
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     FUTURE_BODY_POS,
     FUTURE_FRAME_SIZE,
     FUTURE_ROOT_ANG_VEL,

@@ -10,7 +10,7 @@ or 29, every joint of the robot in :data:`unitracker.robot.JOINT_NAMES` order (:
 deploy stacks expect): then the six wrist entries are constants, action 0 and target the default pose (0 rad), as the
 wrists were welded there in training. Whatever normalisation the policy applies is inside it, so it runs exactly once
 (the wrapper adds none). ``D`` and the order of the observation entries are the student observation's of
-:mod:`unitracker.kernels.layout`, described field by field in the file.
+:mod:`unitracker.layout`, described field by field in the file.
 
 Metadata (``metadata_props``) in two dialects side by side:
 
@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from unitracker import robot
-from unitracker.kernels.layout import FUTURE_FIELDS, FUTURE_FRAME_SIZE, PROPRIO_FIELDS, PROPRIO_SIZE
+from unitracker.layout import FUTURE_FIELDS, FUTURE_FRAME_SIZE, PROPRIO_FIELDS, PROPRIO_SIZE
 
 __all__ = [
     "FORMAT_VERSION",

@@ -1,7 +1,5 @@
 """Warp kernels of the tracking environment, one module per stage of a control step.
 
-* :mod:`unitracker.kernels.layout`: every vector layout (root coordinates, observations, privileged vector, reward
-  terms) as named offsets; imports no Warp.
 * :mod:`unitracker.kernels.types`: :class:`~unitracker.kernels.types.TrackingModel` and
   :class:`~unitracker.kernels.types.TrackingData`, the structs the launchers take.
 * :mod:`unitracker.kernels.math`: device helpers (``@wp.func``) shared by every stage.

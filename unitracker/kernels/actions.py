@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from unitracker.kernels.layout import ROOT_COORD_COUNT
+from unitracker.layout import ROOT_COORD_COUNT
 from unitracker.kernels.types import TrackingData, TrackingModel
 
 __all__ = ["apply_actions", "check_actions"]

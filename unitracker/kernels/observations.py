@@ -1,6 +1,6 @@
 """Observation kernels: the teacher's oracle observation, the critic's, and the student's deployable one.
 
-:mod:`unitracker.kernels.layout` defines the entries and their order. Frames: ``_w`` is world, ``_r`` the robot's
+:mod:`unitracker.layout` defines the entries and their order. Frames: ``_w`` is world, ``_r`` the robot's
 current root (pelvis) frame ``R_root``. The paper's "local coordinate of the current pose" is read as that root frame.
 Rotations are written in the 6-D form (the first two columns of the rotation matrix), which is continuous, unlike
 quaternions or Euler angles. Quaternions are (x, y, z, w). Joint positions are offsets from the default pose.
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     BODY_ANG_VEL,
     BODY_COUNT,
     BODY_LIN_VEL,

@@ -8,18 +8,17 @@ the flat Newton arrays; the caller then notifies the solver. Draw ``n`` of env `
 Per step (captured): Gaussian feed-forward torque noise, and periodic horizontal velocity pushes of the root.
 
 The draws also write their summary to the privileged vector of the critic
-(:data:`unitracker.kernels.layout.PRIVILEGED_SIZE` entries, named there).
+(:data:`unitracker.layout.PRIVILEGED_SIZE` entries, named there).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import warp as wp
 
 from unitracker import robot
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     PRIVILEGED_ACTION_DELAY,
     PRIVILEGED_COM_OFFSET,
     PRIVILEGED_FRICTION,
@@ -31,9 +30,6 @@ from unitracker.kernels.layout import (
 )
 from unitracker.kernels.math import rng_state
 from unitracker.kernels.types import TrackingData
-
-if TYPE_CHECKING:
-    from unitracker.env.config import RandomizationConfig
 
 __all__ = ["NominalModel", "advance_draws", "draw_asset", "draw_dynamics", "perturb"]
 
@@ -164,7 +160,7 @@ def _mean_mass_scale(
     privileged_out[env, PRIVILEGED_MASS_SCALE] = total / float(mass_scale_in.shape[1])
 
 
-def draw_asset(config: RandomizationConfig, nominal: NominalModel, model, d: TrackingData,
+def draw_asset(config, nominal: NominalModel, model, d: TrackingData,
                env_mask: wp.array) -> None:
     """Draw friction, link masses (inertia scaled alike) and the torso COM offset for the envs of ``env_mask``.
 
@@ -256,7 +252,7 @@ def _gain_summary(
     privileged_out[env, PRIVILEGED_ACTION_DELAY] = float(action_delay_in[env])
 
 
-def draw_dynamics(config: RandomizationConfig, nominal: NominalModel, model, d: TrackingData,
+def draw_dynamics(config, nominal: NominalModel, model, d: TrackingData,
                   env_mask: wp.array) -> None:
     """Draw per-joint kp, kd and torque-limit scales and the per-env action delay for the envs of ``env_mask``.
 
@@ -324,7 +320,7 @@ def _perturb(
             joint_qd_out[env, v] = joint_qd_out[env, v] + push_velocity * (2.0 * wp.randf(prng) - 1.0)
 
 
-def perturb(config: RandomizationConfig, d: TrackingData) -> None:
+def perturb(config, d: TrackingData) -> None:
     """Per step: Gaussian feed-forward torque noise on every hinge of ``d.joint_f``, and root velocity pushes of
     ``d.joint_qd`` at per-env phases.
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from unitracker.kernels.layout import ROOT_ANG_VEL, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_LIN_VEL, ROOT_POS, ROOT_QUAT
+from unitracker.layout import ROOT_ANG_VEL, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_LIN_VEL, ROOT_POS, ROOT_QUAT
 from unitracker.kernels.reference import ReferenceBuffers
 from unitracker.kernels.types import TrackingData, TrackingModel
 

@@ -3,14 +3,14 @@
 Every quantity is compared in world frame against reference frame 0 (the reference now, after the step), with
 link-origin velocities. Tracking terms are ``exp(−mse / σ²)``; :class:`unitracker.env.config.RewardConfig` holds the
 weights and widths. Each term's weighted value is written to its column of the reward terms, so that logs show what
-the policy is paid for; the row sum is the reward. :mod:`unitracker.kernels.layout` names the columns.
+the policy is paid for; the row sum is the reward. :mod:`unitracker.layout` names the columns.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     CURRICULUM_TERM_BITS,
     REWARD_ACTION_RATE,
     REWARD_BODY_ANG_VEL,

@@ -3,20 +3,19 @@
 As in mujoco_warp's ``kinematics(m: Model, d: Data)``, a launcher reads constants from a :class:`TrackingModel` and
 per-env buffers from a :class:`TrackingData`, beside the :class:`unitracker.kernels.state.RobotState` and the
 :class:`unitracker.kernels.reference.ReferenceBuffers` it needs. ``E`` is the env count. Entries follow
-:mod:`unitracker.kernels.layout`. Both structs are frozen: a captured graph keeps the pointers it was recorded with, so
+:mod:`unitracker.layout`. Both structs are frozen: a captured graph keeps the pointers it was recorded with, so
 write into the arrays, never replace them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import warp as wp
 
 from unitracker import robot
-from unitracker.kernels.layout import (
+from unitracker.layout import (
     FEET_COUNT,
     JOINT_COUNT,
     PRIVILEGED_SIZE,
@@ -27,9 +26,6 @@ from unitracker.kernels.layout import (
     reward_sigmas,
     reward_weights,
 )
-
-if TYPE_CHECKING:
-    from unitracker.env.config import EnvConfig
 
 __all__ = ["TrackingData", "TrackingModel"]
 
@@ -64,7 +60,7 @@ class TrackingModel:
     """Seed of the observation noise."""
     # Rewards:
     reward_weight: wp.array[float]
-    """Term weights in :data:`unitracker.kernels.layout.REWARD_TERM_NAMES` order, shape [11]."""
+    """Term weights in :data:`unitracker.layout.REWARD_TERM_NAMES` order, shape [11]."""
     reward_sigma: wp.array[float]
     """Widths of the tracking terms, in their order, shape [7]."""
     curriculum: wp.array[float]
@@ -94,7 +90,7 @@ class TrackingModel:
     """Torque limit per DoF [N·m], shape [E, 29]."""
 
     @classmethod
-    def from_config(cls, config: EnvConfig, model) -> TrackingModel:
+    def from_config(cls, config, model) -> TrackingModel:
         """The tracking model of an env of ``config`` over the Newton model ``model`` of its worlds.
 
         Args:
@@ -161,9 +157,9 @@ class TrackingData:
     """Control steps since the env was built, shape [1] (keys the per-step RNG)."""
     # Simulator (views of the Newton state and control):
     joint_q: wp.array2d[float]
-    """Joint coordinates, shape [E, 30] (:data:`unitracker.kernels.layout.ROOT_COORD_COUNT` root, then hinges)."""
+    """Joint coordinates, shape [E, 30] (:data:`unitracker.layout.ROOT_COORD_COUNT` root, then hinges)."""
     joint_qd: wp.array2d[float]
-    """Joint velocities, shape [E, 29] (:data:`unitracker.kernels.layout.ROOT_DOF_COUNT` root, then hinges)."""
+    """Joint velocities, shape [E, 29] (:data:`unitracker.layout.ROOT_DOF_COUNT` root, then hinges)."""
     joint_target_q: wp.array2d[float]
     """PD targets in the coordinate layout, shape [E, 30] (root entries unused)."""
     joint_f: wp.array2d[float]

@@ -28,33 +28,28 @@ gradient reduction), in no ``state_dict()`` (a checkpoint stores it once, as :fu
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import hashlib
-import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
-from unitracker import robot
+from unitracker.learn.average import WeightAverage
+from unitracker.learn.checkpoint import from_plain, plain
 from unitracker.learn.cvae import CVAE, CVAEConfig
 from unitracker.learn.distributed import DistributedContext
 from unitracker.learn.models import build_mlp
 from unitracker.learn.normalizer import ObsNormalizer
 from unitracker.learn.ppo import PPO, PPOConfig
-from unitracker.learn.runs import plain
 from unitracker.learn.student import DeployableStudent, MLPStudent, MLPStudentConfig, StudentArch, build_student_network
 
 __all__ = [
     "ResidualConfig",
+    "ResidualLearner",
     "ResidualPolicy",
-    "adapt_layout",
-    "load_adapted",
     "residual_ppo",
     "residual_update",
     "student_digest",
@@ -198,6 +193,73 @@ def residual_update(ppo: PPO) -> dict[str, float]:
     return stats
 
 
+class ResidualLearner:
+    """PPO on a :class:`ResidualPolicy`, its normalisers folded forward after each update (:func:`residual_update`),
+    and optionally a moving average of the decoder's weights (:class:`~unitracker.learn.average.WeightAverage`):
+    the adaptation's :class:`~unitracker.learn.runner.Learner`.
+
+    Attributes:
+        policy: The adapted policy.
+        ppo: Its PPO learner (:func:`residual_ppo`).
+        ema: The moving average of the decoder's weights (``residual.*``), or ``None``. It never acts in training.
+    """
+
+    name = "ppo"
+    """Prefix of the learner's scalars."""
+
+    def __init__(self, policy: ResidualPolicy, env_count: int, config: PPOConfig, *, ema_decay: float = 0.0,
+                 device: torch.device | str, distributed: DistributedContext = DistributedContext()) -> None:
+        self.policy = policy
+        self.ppo = residual_ppo(policy, env_count, config, device=device, distributed=distributed)
+        self.ema = WeightAverage(policy, ema_decay, prefix="residual.") if ema_decay != 0.0 else None
+
+    @property
+    def steps_per_env(self) -> int:
+        return self.ppo.config.steps_per_env
+
+    def collect(self, env, obs, *, on_step: Callable[[dict], None] | None = None):
+        """:meth:`PPO.collect`."""
+        return self.ppo.collect(env, obs, on_step=on_step)
+
+    def update(self) -> dict[str, float]:
+        """:func:`residual_update`, then the moving average moves."""
+        stats = residual_update(self.ppo)
+        if self.ema is not None:
+            self.ema.update(self.policy)
+        return stats
+
+    def evaluation_policies(self) -> dict[str, Callable]:
+        """The adapted policy ``a_final`` (``eval``) and, if one is kept, the moving average of its decoder
+        (``eval_ema``, a copy taken now); both read the raw deployable observation."""
+        key = self.ppo.config.actor_obs_key
+        policies = {"eval": lambda obs: self.policy(obs[key])}
+        if self.ema is not None:
+            averaged = self.ema.averaged_copy(self.policy)
+            policies["eval_ema"] = lambda obs: averaged(obs[key])
+        return policies
+
+    @torch.no_grad()
+    def residual_rms(self) -> float:
+        """Root mean square of ``ã`` over the last rollout's valid states (this process), with the updated
+        decoder."""
+        storage = self.ppo.storage
+        residual = self.policy.residual_action(storage.obs[self.ppo.config.actor_obs_key][storage.valid])
+        return float(residual.square().mean().sqrt()) if residual.numel() else 0.0
+
+    def restart_episodes(self) -> None:
+        self.ppo.restart_episodes()
+
+    def state_dict(self) -> dict[str, Any]:
+        """:meth:`PPO.state_dict`, and the moving average (``ema``) if one is kept."""
+        return self.ppo.state_dict() | ({} if self.ema is None else {"ema": self.ema.state_dict()})
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict`; a moving average this learner keeps and ``state`` lacks starts over."""
+        self.ppo.load_state_dict(state)
+        if self.ema is not None:
+            self.ema.load_state_dict(state.get("ema"), self.policy)
+
+
 # The frozen student in checkpoints ---------------------------------------------------------------------------------
 
 
@@ -258,7 +320,7 @@ def student_from_record(record: Mapping[str, Any], obs_layout, device: torch.dev
     """
     arch = StudentArch(record["arch"])
     config_type = CVAEConfig if arch == StudentArch.CVAE else MLPStudentConfig
-    network_config = _config_from_plain(config_type, record["network_config"])
+    network_config = from_plain(config_type, record["network_config"])
     network = build_student_network(
         arch, teacher_obs_dim=obs_layout.teacher_size, student_obs_dim=obs_layout.student_size,
         proprio_dim=obs_layout.history_length * obs_layout.proprio_size, action_dim=obs_layout.joint_count,
@@ -274,45 +336,3 @@ def student_from_record(record: Mapping[str, Any], obs_layout, device: torch.dev
     if student_digest(student) != record["digest"]:
         raise ValueError("the rebuilt student's weights differ from the recorded digest")
     return student.eval().requires_grad_(False)
-
-
-def _config_from_plain(cls, values: Mapping[str, Any]):
-    """A frozen config dataclass from plain data (lists back to tuples, enum values back to enums)."""
-    kwargs = {}
-    for field in dataclasses.fields(cls):
-        if field.name not in values:
-            continue
-        value = values[field.name]
-        if isinstance(field.default, enum.Enum):
-            value = type(field.default)(value)
-        elif isinstance(value, list):
-            value = tuple(value)
-        kwargs[field.name] = value
-    return cls(**kwargs)
-
-
-def adapt_layout(obs_layout, *, from_scratch: bool) -> dict[str, str]:
-    """What an adaptation checkpoint's inputs and outputs mean (``adapt``: ``residual`` on a student or ``scratch``)."""
-    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
-            "adapt": "scratch" if from_scratch else "residual", "actor_obs": "student", "critic_obs": "critic"}
-
-
-def load_adapted(path: Path, obs_layout, device: torch.device | str) -> ResidualPolicy:
-    """The adapted policy of a ``train/adapt.py`` checkpoint, its frozen student rebuilt from the checkpoint alone.
-
-    ``policy(obs["student"])`` plays ``a_final``; ``policy.student(obs["student"])`` the student alone.
-    """
-    from unitracker.learn.checkpoint import CheckpointKind, CheckpointMismatchError, load_checkpoint, read_checkpoint
-
-    mode = read_checkpoint(path, kind=CheckpointKind.ADAPTED)["layout"]["adapt"]
-    if mode not in ("residual", "scratch"):
-        raise CheckpointMismatchError(f"{path} is an adaptation checkpoint of an unknown mode {mode!r}")
-    checkpoint = load_checkpoint(path, layout=adapt_layout(obs_layout, from_scratch=mode == "scratch"),
-                                 restore_global_rng=False)
-    record = checkpoint.extra["student"]
-    student = None if record is None else student_from_record(record, obs_layout, device)
-    config = _config_from_plain(ResidualConfig, checkpoint.config["args"]["residual"])
-    policy = ResidualPolicy(student, obs_layout.student_size, obs_layout.critic_size, obs_layout.joint_count,
-                            config, generator=torch.Generator(), device=device)
-    policy.load_state_dict(checkpoint.learner["actor_critic"])
-    return policy.eval()

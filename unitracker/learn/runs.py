@@ -1,5 +1,6 @@
-"""What the training scripts share: checkpoint layouts, the frozen teacher, periodic evaluation, run directories,
-small run helpers.
+"""Run directories, and the small parts of a training process: its torch numerics (:func:`start_process`), the
+tally of reward terms and done reasons over a rollout (:class:`RolloutTally`), the files of each rank and the kept
+checkpoints.
 
 Run directories: a run writes its checkpoints, logs and config into one directory. With no ``--run-dir`` a script
 makes a new one per run, ``<root>/<YYYYmmdd-HHMMSS>`` (local time; ``-2``, ``-3``, ... when two runs start within one
@@ -11,39 +12,24 @@ resumes that checkpoint or ``--overwrite`` says to replace it (:func:`prepare_ru
 
 from __future__ import annotations
 
-import dataclasses
-import enum
-import hashlib
-import json
+import os
+import shutil
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NamedTuple
 
 import torch
 
-from unitracker import robot
 from unitracker.learn.distributed import DistributedContext, init_distributed
 
 __all__ = [
     "RUN_CHECKPOINT",
-    "IterationTimes",
     "RolloutTally",
     "RunDirError",
     "announce_run_dir",
-    "budget_exhausted",
-    "load_student",
-    "load_teacher",
-    "plain",
+    "keep_checkpoint",
     "prepare_run_dir",
-    "progress",
     "rank_checkpoint",
     "start_process",
-    "student_layout",
-    "sweep_evaluator",
-    "synchronize",
-    "teacher_layout",
-    "train_iteration",
 ]
 
 
@@ -121,138 +107,6 @@ def _stamp_name(stamp: int, suffix: int) -> str:
     return name if suffix == 1 else f"{name}-{suffix}"
 
 
-def teacher_layout(obs_layout) -> dict[str, str]:
-    """What a teacher checkpoint's inputs and outputs mean (its oracle and critic observations; the student's
-    history and future windows do not enter them, so students of any window can load the same teacher)."""
-    sizes = {"teacher": obs_layout.teacher_size, "critic": obs_layout.critic_size,
-             "body_count": obs_layout.body_count, "joint_count": obs_layout.joint_count}
-    return {"obs": json.dumps(sizes, sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
-            "actor_obs": "teacher", "critic_obs": "critic"}
-
-
-def student_layout(obs_layout, arch) -> dict[str, str]:
-    """What a student checkpoint's inputs and outputs mean (all windows included: they shape its input)."""
-    return {"obs": json.dumps(obs_layout.describe(), sort_keys=True), "actions": ",".join(robot.ACTUATED_JOINT_NAMES),
-            "arch": arch.value, "teacher_obs": "teacher", "student_obs": "student"}
-
-
-def _config(cls, values: dict):
-    """A frozen config dataclass from checkpoint plain data (lists back to tuples)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names})
-
-
-def load_student(path: Path, obs_layout, device: torch.device | str):
-    """The deployable student of a ``train/student.py`` checkpoint: ``forward(student_obs) -> action``.
-
-    The CVAE acts through its prior mean (deterministic); the MLP baseline directly.
-    """
-    from unitracker.learn.checkpoint import CheckpointKind, load_checkpoint, read_checkpoint
-    from unitracker.learn.cvae import CVAEConfig
-    from unitracker.learn.normalizer import ObsNormalizer
-    from unitracker.learn.student import DeployableStudent, MLPStudentConfig, StudentArch, build_student_network
-
-    arch = StudentArch(read_checkpoint(path, kind=CheckpointKind.STUDENT)["layout"]["arch"])
-    checkpoint = load_checkpoint(path, layout=student_layout(obs_layout, arch), restore_global_rng=False)
-    args = checkpoint.config["args"]
-    network = build_student_network(
-        arch, teacher_obs_dim=obs_layout.teacher_size, student_obs_dim=obs_layout.student_size,
-        proprio_dim=obs_layout.history_length * obs_layout.proprio_size, action_dim=obs_layout.joint_count,
-        cvae=_config(CVAEConfig, args["cvae"]), mlp=_config(MLPStudentConfig, args["mlp"]),
-        generator=torch.Generator(), device=device)
-    normalized = any(key.startswith("student.") for key in checkpoint.learner["normalizers"])
-    normalizer = ObsNormalizer(obs_layout.student_size, clip=args["dagger"]["obs_clip"], device=device) \
-        if normalized else None
-    student = DeployableStudent(network, normalizer)
-    student.load_learner_state(checkpoint.learner)
-    return student.eval()
-
-
-def load_teacher(path: Path, obs_layout, device: torch.device | str):
-    """The frozen PPO teacher of a ``train/teacher.py`` checkpoint, and a digest of its weights and normalisers.
-
-    Only the actor-critic and the normalisers are loaded, into a PPO of one env: ``act_inference`` (the action
-    mean on the normalised oracle observation) needs nothing else, and the optimiser and episode buffers of the
-    teacher's run are sized for its env count.
-
-    Returns:
-        ``(ppo, digest)``: act with ``ppo.act_inference(obs)``.
-    """
-    from unitracker.learn.checkpoint import load_checkpoint
-    from unitracker.learn.models import ActorCritic, ActorCriticConfig
-    from unitracker.learn.ppo import PPO, PPOConfig
-
-    checkpoint = load_checkpoint(path, layout=teacher_layout(obs_layout), restore_global_rng=False)
-    args = checkpoint.config["args"]
-    model = _config(ActorCriticConfig, args["model"])
-    ppo_config = dataclasses.replace(_config(PPOConfig, args["ppo"]), steps_per_env=1, mini_batch_count=1)
-    actor_critic = ActorCritic(obs_layout.teacher_size, obs_layout.critic_size, obs_layout.joint_count, model,
-                               generator=torch.Generator(), device=device)
-    teacher = PPO(actor_critic, 1, ppo_config, device=device)
-    teacher.actor_critic.load_state_dict(checkpoint.learner["actor_critic"])
-    teacher.normalizers.load_state_dict(checkpoint.learner["normalizers"])
-    teacher.actor_critic.eval().requires_grad_(False)
-    teacher.normalizers.eval()
-    digest = hashlib.sha256()
-    for part in ("actor_critic", "normalizers"):
-        for name, tensor in sorted(checkpoint.learner[part].items()):
-            digest.update(name.encode())
-            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return teacher, digest.hexdigest()
-
-
-def spread_indices(total: int, count: int) -> list[int]:
-    """``min(count, total)`` distinct indices in ``[0, total)`` spread evenly from the first on."""
-    count = min(count, total)
-    return [index * total // count for index in range(count)]
-
-
-def sweep_evaluator(train_env, library, clip_count: int, *, noise_level: int = 0):
-    """Periodic evaluation: ``clip_count`` clips spread evenly over ``library`` on a separate deterministic env.
-
-    The clips are every ``clip_count``-th of the library's order, not its first ones: a library lists its clips by
-    family, so a prefix would score only the first few families (for the default dataset the three easiest).
-
-    Returns:
-        ``run(prefix, policy) -> {f"{prefix}/success_rate", .../mpkpe_mm, .../vel_dist, .../acc_dist,
-        .../mpkpe_local_mm, .../frames_tracked, .../root_drift_m}``: the summary metrics, the fraction of all the
-        clips' frames tracked before an episode ended, and the mean root drift on the clips' last tracked frames
-        (the two show progress on clips that do not succeed yet); when the clips span several evaluation groups,
-        also ``f"{prefix}_<group>/success_rate"`` and ``.../mpkpe_mm`` per group.
-    """
-    from unitracker.env import TrackingEnv
-    from unitracker.motion.corpus import evaluation_group_of_clip
-    from unitracker.eval.metrics import summarize
-    from unitracker.eval.sweep import evaluation_config, sweep
-
-    clips = spread_indices(library.clip_count, clip_count)
-    max_frames = int(library.clip_frame_count.numpy()[clips].max())
-    env = TrackingEnv(evaluation_config(train_env.config, len(clips), max_frames=max_frames, noise_level=noise_level),
-                      library, device=str(train_env.device))
-
-    groups: dict[str, list[int]] = {}
-    for position, clip in enumerate(clips):
-        groups.setdefault(evaluation_group_of_clip(library.clip_names[clip]), []).append(position)
-
-    def run(prefix: str, policy) -> dict[str, float]:
-        metrics = sweep(env, clips, policy)
-        summary = summarize(metrics)
-        tracked = sum(m.frames_tracked for m in metrics) / sum(m.frame_count for m in metrics)
-        out = {f"{prefix}/success_rate": summary.success_rate, f"{prefix}/mpkpe_mm": summary.mpkpe_mm,
-               f"{prefix}/vel_dist": summary.vel_dist, f"{prefix}/acc_dist": summary.acc_dist,
-               f"{prefix}/mpkpe_local_mm": summary.mpkpe_local_mm, f"{prefix}/frames_tracked": tracked,
-               f"{prefix}/root_drift_m": sum(m.root_drift_m for m in metrics) / len(metrics)}
-        if len(groups) > 1:  # the time-to-quality curve of each evaluation group
-            for group, positions in groups.items():
-                part = summarize([metrics[i] for i in positions])
-                key = group.replace(" ", "_")
-                out[f"{prefix}_{key}/success_rate"] = part.success_rate
-                out[f"{prefix}_{key}/mpkpe_mm"] = part.mpkpe_mm
-        return out
-
-    return run
-
-
 class RolloutTally:
     """Sums over one rollout of every reward term and done reason (all envs and steps, kept on the device)."""
 
@@ -282,7 +136,6 @@ class RolloutTally:
         self.dones.zero_()
         return out
 
-
     def invalid_message(self, iteration: int) -> str | None:
         """A line for the log when the last counted rollout held invalid transitions (else None)."""
         if not self.invalid_counts:
@@ -299,61 +152,21 @@ def rank_checkpoint(path: Path, rank: int) -> Path:
     return path if rank == 0 else path.with_name(f"{path.stem}.rank{rank}{path.suffix}")
 
 
-def budget_exhausted(context, started: float, last_iteration_s: float, budget_s: float | None) -> bool:
-    """Whether the next iteration would end past ``budget_s`` of wall time since ``started``, agreed by all ranks
-    (one rank stopping alone would leave the others waiting in a collective)."""
-    if budget_s is None:
-        return False
-    over = torch.tensor(float(time.perf_counter() - started + last_iteration_s > budget_s), device=context.device)
-    context.all_reduce_sum_(over)
-    return over.item() > 0
+def keep_checkpoint(path: str | os.PathLike, iteration: int) -> Path:
+    """Keep the checkpoint of ``iteration`` at ``path`` as ``<its directory>/kept/<iteration>.pt`` beside the latest.
 
-
-class IterationTimes(NamedTuple):
-    """Wall times [s, ``time.perf_counter``] of one training iteration: its start, the rollout collected, the learner
-    updated (both after a device sync)."""
-
-    start: float
-    collected: float
-    learned: float
-
-    @property
-    def seconds(self) -> float:
-        return self.learned - self.start
-
-
-def train_iteration(env, obs, collect: Callable, update: Callable[[], dict[str, Any]],
-                    device: torch.device) -> tuple[Any, dict[str, Any], IterationTimes]:
-    """One iteration of on-policy training: ``collect(env, obs)`` runs a rollout and returns the last observation,
-    ``update()`` learns from it and returns its statistics; then the envs draw their next randomisation and the
-    adaptive start sampler folds in the rollout's failures. Returns the observation, the statistics and the times."""
-    start = time.perf_counter()
-    obs = collect(env, obs)
-    synchronize(device)
-    collected = time.perf_counter()
-    stats = update()
-    env.apply_randomization()
-    env.sampler.update()
-    synchronize(device)
-    return obs, stats, IterationTimes(start, collected, time.perf_counter())
-
-
-def perf_scalars(samples: int, start: float, collected: float, learned: float) -> dict[str, float]:
-    """Samples per second of one iteration: overall, of the collection and of the learning phase (wall times)."""
-    return {"perf/samples_per_s": samples / (learned - start),
-            "perf/collect_samples_per_s": samples / (collected - start),
-            "perf/learn_samples_per_s": samples / (learned - collected)}
-
-
-def progress(iterable, *, enabled: bool, desc: str):
-    """A tqdm progress bar over ``iterable`` when enabled and tqdm is installed."""
-    if not enabled:
-        return iterable
+    A hard link where the file system allows it (no copy; the next save replaces ``path`` with a new file and leaves
+    the kept one alone), else a copy. Returns the kept file's path.
+    """
+    path = Path(path)
+    kept = path.parent / "kept" / f"{iteration}.pt"
+    kept.parent.mkdir(exist_ok=True)
+    kept.unlink(missing_ok=True)
     try:
-        from tqdm import tqdm
-    except ImportError:
-        return iterable
-    return tqdm(iterable, desc=desc, unit="it")
+        os.link(path, kept)
+    except OSError:
+        shutil.copyfile(path, kept)
+    return kept
 
 
 def start_process(device: str, *, tf32: bool) -> DistributedContext:
@@ -368,22 +181,3 @@ def start_process(device: str, *, tf32: bool) -> DistributedContext:
     torch.backends.cuda.matmul.allow_tf32 = tf32
     torch.backends.cudnn.allow_tf32 = tf32
     return init_distributed(device=device)
-
-
-def synchronize(device: torch.device) -> None:
-    """Wait for the device (so wall times measure finished work)."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def plain(value):
-    """A configuration as plain data (dicts, lists, scalars, strings) for JSON files and checkpoints."""
-    if dataclasses.is_dataclass(value):
-        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, enum.Enum):
-        return value.value
-    return value

@@ -15,7 +15,7 @@ import numpy as np
 
 from unitracker import robot
 from unitracker.asset import G1_USD_PATH
-from unitracker.kernels.layout import ROOT_COORD_COUNT
+from unitracker.layout import ROOT_COORD_COUNT
 
 __all__ = ["RobotLayout", "SimConfig", "build_model", "load_g1_template"]
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from unitracker.kernels.layout import ROOT_COORD_COUNT
+from unitracker.layout import ROOT_COORD_COUNT
 from unitracker.sim.builder import SimConfig, build_model
 
 __all__ = ["CONVERGENCE_BITS", "Simulator"]

@@ -13,12 +13,8 @@ first column of the rotation matrix, then the second.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from unitracker import robot
-
-if TYPE_CHECKING:
-    from unitracker.env.config import RewardConfig
 
 __all__ = [
     "BODY_ANG_VEL",
@@ -260,12 +256,12 @@ CURRICULUM_TERM_BITS = sum(1 << REWARD_TERM_NAMES.index(name) for name in CURRIC
 """Bit ``t`` set for each term of :data:`CURRICULUM_TERMS` (for the kernels, which cannot read a tuple)."""
 
 
-def reward_weights(config: RewardConfig) -> list[float]:
+def reward_weights(config) -> list[float]:
     """The weights of a :class:`unitracker.env.config.RewardConfig` in :data:`REWARD_TERM_NAMES` order."""
     return [getattr(config, f"{name}_weight") for name in REWARD_TERM_NAMES]
 
 
-def reward_sigmas(config: RewardConfig) -> list[float]:
+def reward_sigmas(config) -> list[float]:
     """The widths of a :class:`unitracker.env.config.RewardConfig` in :data:`TRACKING_TERMS` order."""
     return [getattr(config, f"{name}_sigma") for name in TRACKING_TERMS]
 

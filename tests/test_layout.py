@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from unitracker import robot
-from unitracker.kernels import layout as L
+from unitracker import layout as L
 
 
 def _sizes(starts: list[int], stop: int) -> list[int]:
@@ -77,5 +77,5 @@ def test_onnx_contract_reads_the_layout():
 
 def test_layout_imports_no_warp():
     """The host side (ONNX, MuJoCo) reads the layout without Warp."""
-    code = "import sys, unitracker.kernels.layout; print('warp' in sys.modules)"
+    code = "import sys, unitracker.layout; print('warp' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout == "False\n"
