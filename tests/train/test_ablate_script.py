@@ -64,6 +64,12 @@ def test_arch_sweep_trains_evaluates_tabulates_and_resumes(ablate, tmp_path, cap
     table = (tmp_path / "out" / "arch" / "table.md").read_text().splitlines()
     assert "| mlp | 1 |" in table[-1] and table[3] == "|" + "---|" * 13
     assert {len(line.split("|")) for line in table[2:]} == {15}
+    # Per evaluation group: idle sway is a static family, so each value has one row, of its one clip.
+    with open(tmp_path / "out" / "arch" / "groups.csv", newline="") as file:
+        groups = list(csv.DictReader(file))
+    assert [(g["value"], g["group"], g["clips"]) for g in groups] == [("cvae", "procedural static", "1"),
+                                                                       ("mlp", "procedural static", "1")]
+    assert "| cvae | train | 0 | procedural static | 1 |" in (tmp_path / "out" / "arch" / "groups.md").read_text()
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sweep"] == "arch"
 
     # Called again with more iterations, each value continues from its checkpoint; scored at another noise level.

@@ -9,6 +9,8 @@
 # STAGE: train (continue the runs, score nothing), eval (score them as they stand) or both (the default). A cut run
 # continues in the next call with the same variables while this machine keeps it.
 # DEVICE: the device (cuda by default).
+# DATA: the dataset of training and evaluation (e.g. DATA="--corpus --workers 16 --real"; the embedded default set
+# by default); the tables then also come per evaluation group (groups.md).
 # Back: ablate_<SWEEP>_seed<SEED>[_<TAG>].tgz (tables, evaluation summaries and clip CSVs; each run's config, log and
 # tensorboard log) and, after an evaluation, the moving averages as deployable float16 checkpoints in
 # ablate_<SWEEP>_seed<SEED>[_<TAG>]_ema.tar.NN parts (`cat` them).
@@ -18,7 +20,7 @@ NAME=ablate_${SWEEP}_seed$SEED${TAG:+_$TAG}; RUNS=runs/$NAME
 case $STAGE in train) MODE=--train-only ;; eval) MODE=--eval-only ;; both) MODE= ;;
   *) echo "STAGE must be train, eval or both, not $STAGE"; exit 2 ;; esac
 python train/ablate.py $SWEEP ${VALUES:+--values $VALUES} --device ${DEVICE:-cuda} --parallel --ema $MODE \
-  --splits train test --noise-levels ${NOISE_LEVELS:-0} --runs-dir $RUNS --out-dir out/$NAME -- \
+  --splits train test --noise-levels ${NOISE_LEVELS:-0} --runs-dir $RUNS --out-dir out/$NAME ${DATA:-} -- \
   --env-count 2048 --iterations ${ITERATIONS:-200} --teacher checkpoints/teacher.pt --eval-every 0 --save-every 25 \
   --dagger.ema-decay ${EMA:-0.95} --seed $SEED --dagger.seed $SEED --time-budget-s ${BUDGET:-420} ${FLAGS:-} \
   2>&1 | quiet | tail -n 3
