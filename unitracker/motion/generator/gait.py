@@ -349,6 +349,15 @@ def gait_plan(*, start_xy: np.ndarray, start_yaw: float, half_width: float, toe_
     total = weights.sum(axis=1, keepdims=True)
     weights = np.where(total > 0.0, weights / np.maximum(total, 1e-9), 0.5)
     zmp_xy = weights[:, :1] * points[0] + weights[:, 1:] * points[1]
+    flying = total[:, 0] <= 0.0
+    if flying.any():
+        # The CoM's second difference in the first and last frames of a flight reaches into the stance next to
+        # them, so those frames have vertical support and a ZMP: the nearest stance's.
+        index = np.arange(frame_count)
+        before = np.maximum.accumulate(np.where(flying, -frame_count, index))
+        after = np.minimum.accumulate(np.where(flying, 2 * frame_count, index)[::-1])[::-1]
+        nearest = np.where(index - before <= after - index, before, after)
+        zmp_xy[flying] = zmp_xy[np.clip(nearest[flying], 0, frame_count - 1)]
     com_z = _height_profile(times, steps, style)
     com_xy = com_for_zmp(zmp_xy, com_z, fps, start_xy=zmp_xy[0], end_xy=zmp_xy[-1])
 
