@@ -353,7 +353,7 @@ def _run(rng, scale, geometry, fps, duration) -> Plan:
         """The frame of the mid-stance of the foot that lands in step k (it stands until step k + 2 lifts off)."""
         return int(round(0.5 * (steps[k].land + steps[k + 2].lift) * fps))
 
-    return plan.frames(mid_stance(_RUN_PAD), mid_stance(count - _RUN_PAD) + 1)
+    return dataclasses.replace(plan, kept=(mid_stance(_RUN_PAD), mid_stance(count - _RUN_PAD) + 1))
 
 
 LOCOMOTION_PLANNERS: dict[str, Planner] = {

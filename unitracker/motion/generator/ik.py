@@ -86,6 +86,12 @@ class IKResult:
     max_step: np.ndarray
     """Largest unknown change [m or rad] in the last Gauss–Newton step of each frame, shape [T] (convergence)."""
 
+    def frames(self, start: int, stop: int) -> IKResult:
+        """The solution of frames ``start .. stop - 1``."""
+        cut = slice(start, stop)
+        return IKResult(root_pos=self.root_pos[cut], root_quat_xyzw=self.root_quat_xyzw[cut],
+                        joint_pos=self.joint_pos[cut], max_step=self.max_step[cut])
+
 
 _ROOT_DOF_COUNT = 6
 """Dofs of the pelvis free joint: the first unknowns of every step, before the leg joints."""
@@ -98,7 +104,8 @@ def _consecutive(*sizes: int) -> list[slice]:
 
 
 def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig()) -> IKResult:
-    """Pelvis pose and joint positions of every frame of ``plan``."""
+    """Pelvis pose and joint positions of every frame of ``plan`` (of its :attr:`~Plan.kept` frames, if it names
+    them)."""
     import mujoco
 
     model, data = geometry.kinematics.model, geometry.kinematics.data
@@ -219,7 +226,8 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
         w, x, y, z = qpos[root_quat_qpos]  # MuJoCo's order
         root_quat[t] = (x, y, z, w)
         joint_pos[t] = qpos[geometry.joint_qpos]
-    return IKResult(root_pos=root_pos, root_quat_xyzw=root_quat, joint_pos=joint_pos, max_step=max_step)
+    result = IKResult(root_pos=root_pos, root_quat_xyzw=root_quat, joint_pos=joint_pos, max_step=max_step)
+    return result if plan.kept is None else result.frames(*plan.kept)
 
 
 def _limited_step(jac: np.ndarray, err: np.ndarray, weight: np.ndarray, damping: np.ndarray, leg_q: np.ndarray,

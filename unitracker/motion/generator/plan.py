@@ -49,6 +49,10 @@ class Plan:
     """Target ground projection of the centre of mass [m], shape [T, 2], world frame."""
     com_z: np.ndarray | None = None
     """Target height of the centre of mass [m], shape [T] (``None``: free, the legs' posture decides it)."""
+    kept: tuple[int, int] | None = None
+    """Frames ``(start, stop)`` the clip keeps of the solved plan (``None``: all). The IK solves every frame, so
+    that a clip cut from a longer periodic motion starts on the solution the IK has settled into rather than on a
+    cold start."""
 
     @property
     def frame_count(self) -> int:
