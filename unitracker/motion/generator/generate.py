@@ -48,9 +48,12 @@ class GeneratorConfig:
     """Weights and limits of the plan IK."""
     dynamic_gates: GateLimits = DYNAMIC_LIMITS
     """The gates of the dynamic (locomotion) families."""
-    dynamic_ik: IKConfig = IKConfig(com_weight=1e7, limit_zone=0.04, iteration_count=40, smoothing_weight=100.0)
-    """The plan IK of the dynamic families: the CoM held closer (its second differences set the ZMP), and the knees
-    free to straighten to 0.1 rad as in the real walks."""
+    dynamic_ik: IKConfig = IKConfig(com_weight=1e7, limit_zone=0.04, iteration_count=40, smoothing_weight=100.0,
+                                   root_orientation_weight=1000.0)
+    """The plan IK of the dynamic families: the CoM held closer (its second differences set the ZMP), the knees
+    free to straighten to 0.1 rad as in the real walks, and the pelvis held to its planned orientation (with the
+    weight of the single-support families, runs and long walks tipped the pelvis 0.5–1.5 rad to reach the CoM
+    target; the real walks and jogs keep it within ±0.26 rad)."""
 
 
 class GateFailure(RuntimeError):
