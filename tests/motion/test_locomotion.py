@@ -129,6 +129,53 @@ def test_dynamic_gate_refuses_a_flight_that_is_not_ballistic(run_clip):
     assert wobbled_report.max_flight_error > report.max_flight_error
 
 
+def test_planned_run_has_its_zmp_on_a_foot_wherever_it_has_vertical_support():
+    from unitracker.motion.generator.lipm import second_difference
+
+    geometry = robot_geometry()
+    steps = footsteps(np.zeros(2), 0.0, np.tile([0.8, 0.0, 0.0], (12, 1)), np.full(12, 0.34), first_foot=0,
+                      half_width=0.1, toe_out=0.0, start_time=0.9, lift_delay=-0.2, close=False)
+    style = GaitStyle(com_height=0.63, running=True, apex=0.2, swing_peak=0.45, swing_pitch=0.6)
+    plan = gait_plan(start_xy=np.zeros(2), start_yaw=0.0, half_width=0.1, toe_out=0.0, steps=steps,
+                     duration=steps[-1].land + 0.5, style=style, geometry=geometry, fps=FPS, settle=0.45)
+    com = np.concatenate([plan.com_xy, plan.com_z[:, None]], axis=-1)
+    achieved = zmp(com, FPS, min_support=0.25 * GRAVITY)
+    support = GRAVITY + second_difference(plan.com_z, FPS)
+    checked = 0
+    # From the first touchdown to the last (before, the run starts from standing; the runs cut those steps off).
+    for t in range(int(steps[0].land * FPS) + 1, int(steps[-1].land * FPS)):
+        if support[t] <= 0.25 * GRAVITY:
+            continue
+        # The first and last frames of a flight have support from the stance next to them (their second
+        # differences reach into it): the ZMP is that stance's foot's.
+        feet = np.flatnonzero(plan.planted[t - 1:t + 2].any(axis=0))
+        corners = []
+        for foot in feet:
+            c, s = np.cos(plan.foot_rpy[t, foot, 2]), np.sin(plan.foot_rpy[t, foot, 2])
+            rot = np.array([[c, -s], [s, c]])
+            step = t if plan.planted[t, foot] else t + 1 if plan.planted[t + 1, foot] else t - 1
+            corners.append(plan.foot_pos[step, foot, :2] + geometry.sole_points_b[foot, :, :2] @ rot.T)
+        assert support_margin(achieved[t], np.concatenate(corners)) > 0.005, f"frame {t}"
+        checked += 1
+    assert checked > 50
+
+
+def test_a_fast_run_reaches_its_speed_with_flight_within_the_motor_limits():
+    from unitracker.motion.gait_stats import gait_stats
+    from unitracker.motion.generator.generate import _rng, generate_clip_and_report
+
+    seed = 7
+    rng = _rng("run", seed, 0)
+    rng.uniform(8.0, 16.0)  # the clip's duration
+    target = rng.uniform(1.3, 3.0)  # the run's speed, the first draw of the planner
+    clip, report, attempt = generate_clip_and_report("run", seed)
+    assert target > 2.9 and attempt == 0
+    stats = gait_stats(clip)
+    assert abs(stats.speed - target) < 0.03 * target
+    assert stats.flight_fraction > 0.3 and report.flight_frame_count > 0.3 * clip.frame_count
+    assert report.max_joint_speed_ratio <= DYNAMIC_LIMITS.max_joint_speed_ratio
+
+
 def test_quasi_static_families_keep_their_gates():
     from unitracker.motion.generator.gates import GateLimits
 

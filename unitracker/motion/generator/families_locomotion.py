@@ -32,7 +32,8 @@ from unitracker.motion.generator.plan import Plan, default_posture
 from unitracker.motion.generator.profiles import bump, minimum_jerk, plateau
 from unitracker.motion.generator.style import SIDES, arm, pick, uniform
 
-__all__ = ["LOCOMOTION_PLANNERS", "Planner", "WHOLE_BODY_PLANNERS", "walking_cadence", "walking_com_height"]
+__all__ = ["LOCOMOTION_PLANNERS", "Planner", "WHOLE_BODY_PLANNERS", "max_run_step", "walking_cadence",
+           "walking_com_height"]
 
 Planner = Callable[[np.random.Generator, float, RobotGeometry, float, float], Plan]
 """``plan(rng, scale, geometry, fps, duration)``: one clip's plan; ``scale`` multiplies its speeds and amplitudes."""
@@ -323,29 +324,40 @@ def _hops(rng, scale, geometry, fps, duration) -> Plan:
     return plan.frames(mid_stance(_HOP_PAD), mid_stance(count - _HOP_PAD) + 1)
 
 
+def max_run_step(speed: float) -> float:
+    """Longest step [m] of a run at ``speed`` [m/s] whose landing knee stays within 0.9 of its motor's speed limit
+    (measured on generated runs: 0.83 m at 2.3 m/s, 0.88 at 2.6, 0.98 at 2.9, 1.01 at 3.2, with a margin)."""
+    return 0.8 + 0.2 * max(speed - 2.3, 0.0)
+
+
 _RUN_PAD = 5
 """Steps planned before and after a run's clip and cut off, so that the cart-table solution inside is periodic."""
 
 
 def _run(rng, scale, geometry, fps, duration) -> Plan:
-    """A jog or run with flight at 1.3–2.4 m/s (slower in retries: above about 2 m/s the swing leg's hip and knee
-    exceed 0.9 of their motors' speed limits), cut from a longer run between two mid-stances."""
-    speed = rng.uniform(1.3, 2.4) * max(scale, 0.6)
-    step_time = 60.0 / rng.uniform(165.0, 180.0)
-    # The CoM travels at most about 0.45 m over a stance foot (the legs reach 0.25 m either side of the hips at
-    # the bottom of the bob); the rest of the step is flight.
-    stance = float(np.clip(rng.uniform(0.36, 0.42) / speed, 0.15, 0.22))
-    flight = max(step_time - stance, 0.06)
+    """A jog or run with flight at 1.3–3.0 m/s (slower in retries), cut from a longer run between two
+    mid-stances (the IK solves the whole run, so the clip starts on its settled solution).
+
+    The CoM travels 0.28–0.33 m over each stance foot, as in the real jogs, so the stance shortens as the speed
+    rises (to 0.1 s at 3 m/s). The cadence is that of the real jogs, 155–172 steps/min, but high enough for steps
+    of at most :func:`max_run_step` (so 180 at 3 m/s): a longer step lands the foot further ahead, the knee
+    straight, and its bending under the landing CoM exceeds 0.9 of the motor's speed limit.
+    """
+    speed = rng.uniform(1.3, 3.0) * max(scale, 0.6)
+    step_time = 60.0 / max(rng.uniform(155.0, 172.0), 60.0 * speed / max_run_step(speed))
+    stance = rng.uniform(0.28, 0.33) / speed
+    flight = step_time - stance
     count = max(4, int(duration / step_time)) + 2 * _RUN_PAD
     turn = rng.uniform(-0.08, 0.08) if rng.random() < 0.5 else 0.0
     moves = np.stack([np.full(count, speed * step_time), np.zeros(count), np.full(count, turn)], axis=-1)
     width = rng.uniform(0.09, 0.115)
     steps = footsteps(np.zeros(2), 0.0, moves, np.full(count, step_time), first_foot=int(rng.integers(2)),
                       half_width=width, toe_out=0.0, start_time=_SETTLE + _SHIFT, lift_delay=-flight, close=False)
-    style = GaitStyle(com_height=rng.uniform(0.57, 0.61), running=True, apex=uniform(rng, 0.1, 0.18, scale),
+    style = GaitStyle(com_height=rng.uniform(0.62, 0.65), running=True, apex=uniform(rng, 0.18, 0.26, scale),
+                      swing_peak=rng.uniform(0.43, 0.48), swing_pitch=rng.uniform(0.4, 0.8),
                       zmp_heel=0.01, zmp_toe=0.03, arm_swing=uniform(rng, 0.25, 0.45, scale),
                       arm_out=0.15, elbow=rng.uniform(0.5, 0.9), waist_counter=uniform(rng, 0.0, 0.1, scale),
-                      lean=rng.uniform(0.05, 0.12), reference_step=0.8)
+                      lean=rng.uniform(0.02, 0.1), reference_step=0.8)
     plan = gait_plan(start_xy=np.zeros(2), start_yaw=0.0, half_width=width, toe_out=0.0, steps=steps,
                      duration=steps[-1].land + _SETTLE, style=style, geometry=geometry, fps=fps, settle=_SHIFT)
 

@@ -25,7 +25,10 @@ from unitracker.motion.generator.style import SIDES, arm, merge
 __all__ = ["GaitStyle", "Step", "footsteps", "gait_plan", "stance_flight_height"]
 
 _RUN_CLEARANCE = 0.025
-"""Height [m] a running swing foot gains over the first 12 % of its swing (and loses over the last)."""
+"""Height [m] a running swing foot gains over the first :data:`_RUN_CLEARANCE_RISE` of its swing (and loses over
+the last)."""
+_RUN_CLEARANCE_RISE = 0.08
+"""Fraction of a running swing over which the foot gains :data:`_RUN_CLEARANCE`."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,9 @@ class GaitStyle:
     """Spring-like stance and ballistic flight for the CoM height (``lift_delay < 0``) instead of a walking bob."""
     apex: float = 0.06
     """Swing foot clearance [m] above its lift and landing heights at mid-swing."""
+    swing_rise: float = 0.5
+    """Fraction of a walking swing over which the foot rises to :attr:`apex` (and, mirrored, comes down): 0.5 is a
+    bump that peaks in mid-swing; less lifts the foot off and sets it down faster, with a plateau between."""
     heel_strike: float = 0.0
     """Toe-up foot pitch [rad] at touchdown of a forward step of :attr:`reference_step` length."""
     toe_off: float = 0.0
@@ -88,6 +94,12 @@ class GaitStyle:
     """Forward pelvis pitch [rad] while stepping."""
     lean_per_acceleration: float = 0.03
     """Extra forward pelvis pitch [rad] per m/s² of forward CoM acceleration."""
+    swing_peak: float = 0.5
+    """Phase of a running swing (0 lift-off, 1 touchdown) at which the foot is highest: before mid-swing, the heel
+    rises behind the body as the knee folds (running only)."""
+    swing_pitch: float = 0.0
+    """Toe-down pitch [rad] of a running swing foot at its highest, its orientation a soft target around it, so
+    that the ankle follows the folding shank instead of holding the sole flat (running only)."""
 
 
 def footsteps(start_xy: np.ndarray, start_yaw: float, moves: np.ndarray, durations: np.ndarray, *, first_foot: int,
@@ -148,6 +160,7 @@ class _FootTrack:
     yaw: np.ndarray  # [T]
     contact: np.ndarray  # [T] bool
     roll: np.ndarray  # [T] stance progress of the ZMP along the foot [m] (forward of the sole centre)
+    release: np.ndarray  # [T] orientation release of the swing foot (Plan.orientation_release)
 
 
 def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps: list[Step], style: GaitStyle,
@@ -163,6 +176,7 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
     pitch = np.zeros(frame_count)
     contact = np.ones(frame_count, dtype=bool)
     roll = np.zeros(frame_count)
+    release = np.zeros(frame_count)
     mine = [s for s in steps if s.foot == foot]
 
     def rock(rocking: np.ndarray, angle: np.ndarray, flat_xy: np.ndarray, flat_yaw: float, pivot_b: np.ndarray):
@@ -210,17 +224,26 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         # A walking foot rises before it moves across; a running foot moves off at once, as the body runs ahead.
         # A running foot also clears the ground quickly (a step of 2.5 cm over the first and last 12 % of the
         # swing), so that its sole does not skim the floor while it moves.
-        across = minimum_jerk((s - 0.03) / 0.87) if style.running else minimum_jerk((s - 0.08) / 0.84)
-        clearance = _RUN_CLEARANCE * plateau(s, 0.12) if style.running else 0.0
+        if style.running:
+            # The foot moves ahead over the whole swing (arriving early, it would wait for the body in front of
+            # it, then be pulled back), its height peaking at swing_peak: the heel rises behind the body.
+            across = minimum_jerk(s)
+            rise = bump(s ** (np.log(0.5) / np.log(style.swing_peak)))
+            height = style.apex * rise + _RUN_CLEARANCE * plateau(s, _RUN_CLEARANCE_RISE)
+        else:
+            across = minimum_jerk((s - 0.08) / 0.84)
+            height = style.apex * (bump(s) if style.swing_rise >= 0.5 else plateau(s, style.swing_rise))
         pos[swinging, :2] = lift_pos[None, :2] + across[:, None] * (land_pos[:2] - lift_pos[:2])[None]
-        pos[swinging, 2] = (lift_pos[2] + minimum_jerk(s) * (land_pos[2] - lift_pos[2]) + style.apex * bump(s)
-                            + clearance)
+        pos[swinging, 2] = lift_pos[2] + minimum_jerk(s) * (land_pos[2] - lift_pos[2]) + height
         if step.kick > 0.0:  # out and up in mid-swing, toes pointed, back in before landing
             kick = step.kick * bump(s) ** 2
             pos[swinging, :2] += kick[:, None] * rotz(step.yaw)[:2, 0][None]
             pos[swinging, 2] += kick
         yaw[swinging] = heading + across * (step.yaw - heading)
         pitch[swinging] = toe + minimum_jerk(s) * (-strike - toe) + (0.6 * bump(s) ** 2 if step.kick > 0.0 else 0.0)
+        if style.running and style.swing_pitch:
+            pitch[swinging] += style.swing_pitch * rise
+            release[swinging] = rise
         contact[swinging] = False
         # After landing: flat at the new pose (the heel rocker of the next stance overwrites its first frames).
         after = times >= step.land
@@ -231,7 +254,7 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         xy, heading, arrived, strike_prev, forward_prev = np.asarray(step.xy), step.yaw, step.land, strike, step.forward
     if mine and strike_prev > 0.0:
         heel_rocker(arrived, strike_prev, xy, heading, np.ones(frame_count, dtype=bool))
-    return _FootTrack(pos=pos, pitch=pitch, yaw=yaw, contact=contact, roll=roll)
+    return _FootTrack(pos=pos, pitch=pitch, yaw=yaw, contact=contact, roll=roll, release=release)
 
 
 def _weights(times: np.ndarray, steps: list[Step], settle: float) -> np.ndarray:
@@ -386,7 +409,8 @@ def gait_plan(*, start_xy: np.ndarray, start_yaw: float, half_width: float, toe_
     foot_rpy = np.stack([np.stack([np.zeros(frame_count), t.pitch, t.yaw], axis=-1) for t in tracks], axis=1)
     planted = np.stack([t.contact for t in tracks], axis=-1)
     return Plan(fps=fps, joint_target=joints, root_rpy=root_rpy, foot_pos=foot_pos, foot_rpy=foot_rpy,
-                planted=planted, orientation_release=np.zeros((frame_count, 2)), com_xy=com_xy, com_z=com_z)
+                planted=planted, orientation_release=np.stack([t.release for t in tracks], axis=-1), com_xy=com_xy,
+                com_z=com_z)
 
 
 def _stepping_envelope(times: np.ndarray, steps: list[Step], settle: float) -> np.ndarray:
