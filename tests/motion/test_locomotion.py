@@ -160,6 +160,41 @@ def test_planned_run_has_its_zmp_on_a_foot_wherever_it_has_vertical_support():
     assert checked > 50
 
 
+def _gated_grapevine(seed: int):
+    """The first attempt at a grapevine of the dance family's seed ``seed`` that meets the dynamic gates (the
+    generator's retries: each attempt its own stream, amplitudes shrinking), or ``None``."""
+    from unitracker.motion.generator.families_locomotion import _grapevine
+    from unitracker.motion.generator.generate import GeneratorConfig, _clip, _rng
+    from unitracker.motion.generator.ik import solve_plan
+
+    config, geometry = GeneratorConfig(), robot_geometry()
+    for attempt in range(config.attempt_count):
+        rng = _rng("dance", seed, attempt)
+        plan = _grapevine(rng, config.shrink**attempt, geometry, config.fps, float(rng.uniform(8.0, 14.0)))
+        solved = solve_plan(plan, geometry, config.dynamic_ik)
+        clip = _clip("dance", seed, config.fps, solved.root_pos, solved.root_quat_xyzw, solved.joint_pos)
+        if not gate_report(clip, limits=DYNAMIC_LIMITS, geometry=geometry).violations(DYNAMIC_LIMITS):
+            return clip
+    return None
+
+
+def test_grapevine_passes_the_dynamic_gates_and_its_feet_cross():
+    from unitracker import robot
+
+    feet = robot.index_of(robot.BODY_NAMES, robot.FEET_BODY_NAMES)
+    for seed in range(5):
+        clip = _gated_grapevine(seed)
+        assert clip is not None, f"grapevine seed {seed} fails its gates in every attempt"
+        # The grapevine starts and ends facing +x and travels along y: the feet cross when the left foot's link
+        # origin is to the right of the right foot's (both ways: the left foot crosses behind or in front of the
+        # right one going right, the right foot crosses the left one coming back).
+        lateral = clip.body_pos_w[:, feet[0], 1] - clip.body_pos_w[:, feet[1], 1]
+        assert lateral.min() < -0.015, seed
+        crossed = lateral < 0.0
+        assert np.count_nonzero(crossed[1:] & ~crossed[:-1]) >= 2, "crossed on the way out and on the way back"
+        assert np.ptp(clip.root_pos_w[:, 1]) > 0.2, "it travels sideways"
+
+
 def test_a_fast_run_reaches_its_speed_with_flight_within_the_motor_limits():
     from unitracker.motion.gait_stats import gait_stats
     from unitracker.motion.generator.generate import _rng, generate_clip_and_report

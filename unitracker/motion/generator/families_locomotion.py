@@ -26,7 +26,7 @@ from collections.abc import Callable
 import numpy as np
 
 from unitracker import robot
-from unitracker.motion.generator.gait import GaitStyle, footsteps, gait_plan, stance_flight_height
+from unitracker.motion.generator.gait import GaitStyle, Step, footsteps, gait_plan, stance_flight_height
 from unitracker.motion.generator.geometry import RobotGeometry
 from unitracker.motion.generator.lipm import GRAVITY, com_for_zmp
 from unitracker.motion.generator.plan import Plan, default_posture
@@ -244,13 +244,64 @@ def _kick_walk(rng, scale, geometry, fps, duration) -> Plan:
                      settle=_SHIFT)
 
 
+_GRAPEVINE = (("side", 1, -1.0), ("cross", 0, -1.0), ("out", 1, -1.0), ("close", 0, -1.0),
+              ("cross", 1, 1.0), ("out", 0, 1.0), ("close", 1, 1.0), ("side", 0, 1.0))
+"""The eight counts of a grapevine to the right and back, as (move, foot, direction: +1 to the left). The feet
+alternate, so the way back starts by crossing the right foot behind (or in front of) the left one."""
+
+
+def _grapevine_steps(rng: np.random.Generator, scale: float, count: int, step_time: float, double_support: float,
+                     half_width: float) -> list[Step]:
+    """The steps of a grapevine (:data:`_GRAPEVINE`): a side step, the other foot crossing behind (or in front), a
+    step out of the cross, the crossed foot closing beside it; then back the other way.
+
+    The crossing foot lands 0.27–0.3 m behind (or ahead of) the other, so that its toes pass the other foot's heel
+    and its shin passes the other knee, and 2–5 cm beyond it sideways: the feet cross, the legs only a little. It
+    turns towards its hip by half to two thirds of the leg's lean across the body, so that the lean is mostly ankle
+    pitch rather than ankle roll (the G1's is ±0.26 rad), and the pelvis (the feet's mean yaw) twists with it. The
+    side steps open the feet to at most 0.36 m apart: wider, the swinging leg's ankle roll runs out.
+    """
+    side_step = uniform(rng, 0.04, 0.1, scale)
+    fore = rng.uniform(0.27, 0.3) * (-1.0 if rng.random() < 0.6 else 1.0)
+    cross = rng.uniform(0.02, 0.05)
+    twist = rng.uniform(0.5, 0.67)
+    hip_y = 0.1165  # lateral distance [m] of a hip roll joint from the pelvis
+    mirror = rng.random() < 0.5  # start to the left, from the left foot
+    feet = np.array([[0.0, half_width], [0.0, -half_width]])
+    steps: list[Step] = []
+    lift = _SETTLE + _SHIFT
+    for k in range(count):
+        move, foot, direction = _GRAPEVINE[k % len(_GRAPEVINE)]
+        if mirror:
+            foot, direction = 1 - foot, -direction
+        other_y = feet[1 - foot, 1]
+        x, y = {"side": (0.0, other_y + direction * (2.0 * half_width + side_step)),
+                "cross": (fore, other_y + direction * cross),
+                "out": (0.0, other_y + direction * 2.0 * half_width),
+                "close": (0.0, other_y - direction * 2.0 * half_width)}[move]
+        yaw = 0.0
+        if move == "cross":  # the hip is about midway between the feet, to the foot's own side of the pelvis
+            lean_y = 0.5 * (other_y - y) + (hip_y if foot == 0 else -hip_y)
+            yaw = twist * float(np.arctan(lean_y / (-0.5 * x)))
+        swing = step_time if k == 0 else step_time - double_support
+        steps.append(Step(foot=foot, lift=lift, land=lift + swing, xy=np.array([x, y]), yaw=yaw,
+                          forward=float(x - feet[foot, 0])))
+        feet[foot] = (x, y)
+        lift += swing + double_support
+    return steps
+
+
 def _dance(rng, scale, geometry, fps, duration) -> Plan:
-    """Dance basics with arm choreography: a box step (forward, side, back, side), side-to-side step-touches or a
-    cha-cha-like rock and triple step, 85–110 steps/min, the arms waving in time."""
-    pattern = pick(rng, ("box", "side_to_side", "cha_cha"))
+    """Dance basics with arm choreography: a box step (forward, side, back, side), side-to-side step-touches, a
+    cha-cha-like rock and triple step, or a grapevine (:func:`_grapevine_steps`), 85–110 steps/min, the arms in
+    time."""
+    pattern = pick(rng, ("box", "side_to_side", "cha_cha", "grapevine"))
+    if pattern == "grapevine":
+        return _grapevine(rng, scale, geometry, fps, duration)
     size = uniform(rng, 0.15, 0.28, scale)
     step_time, double = _timed(rng, 0.3, cadence=rng.uniform(85.0, 110.0))
     count = _step_count(duration, step_time)
+    style = dataclasses.replace(_walk_style(rng, scale, 0.3, size), heel_strike=0.0, toe_off=0.0, arm_swing=0.0)
     if pattern == "box":
         unit = [(size, 0.0), (0.0, -size), (-size, 0.0), (0.0, size)]
     elif pattern == "side_to_side":
@@ -260,18 +311,50 @@ def _dance(rng, scale, geometry, fps, duration) -> Plan:
                 (0.0, -0.5 * size)]
     moves = np.array([[*unit[k % len(unit)], 0.0] for k in range(count)])
     moves[:, :2] *= np.minimum(1.0, 0.5 * (np.arange(count) + 1))[:, None]
-    style = dataclasses.replace(_walk_style(rng, scale, 0.3, size), heel_strike=0.0, toe_off=0.0, arm_swing=0.0)
     plan = _plan(rng, geometry, fps, moves, step_time, double, style)
     # Arm choreography: both arms wave at the step rate, out of phase, raised sideways and forward.
     t = np.arange(plan.frame_count) / fps
     beat = np.sin(np.pi * t / step_time + rng.uniform(0.0, 2.0 * np.pi))
-    envelope = np.clip(np.minimum(t - _SETTLE, t[-1] - t - _SETTLE), 0.0, 1.0)
     lift, sweep = uniform(rng, 0.3, 0.9, scale), uniform(rng, 0.2, 0.6, scale)
+    envelope = _arm_envelope(t)
     joints = np.array(plan.joint_target)
     for k, side in enumerate(SIDES):
         sign = 1.0 if k == 0 else -1.0
         for name, value in arm(side, pitch=-sweep * beat * sign * envelope, roll=lift * envelope,
                                elbow=0.4 * envelope).items():
+            joints[:, robot.JOINT_NAMES.index(name)] += value
+    return dataclasses.replace(plan, joint_target=joints)
+
+
+def _arm_envelope(t: np.ndarray) -> np.ndarray:
+    """0 over the first and last :data:`_SETTLE` seconds, rising to 1 over the next second (and falling before)."""
+    return np.clip(np.minimum(t - _SETTLE, t[-1] - t - _SETTLE), 0.0, 1.0)
+
+
+def _grapevine(rng, scale, geometry, fps, duration) -> Plan:
+    """A grapevine (:func:`_grapevine_steps`) at 85–110 steps/min, its swings low (a foot lifted higher brings its
+    knee into the crossed leg) and rolling off the toes of a foot that leaves from behind, its arms opening sideways
+    and closing in front with the elbows bent on alternate counts, and reaching forward once every four."""
+    step_time, double = _timed(rng, 0.3, cadence=rng.uniform(85.0, 110.0))
+    count = _step_count(duration, step_time)
+    width = rng.uniform(0.11, 0.13)
+    steps = _grapevine_steps(rng, scale, count, step_time, double, width)
+    style = dataclasses.replace(_walk_style(rng, scale, 0.3, 0.2), apex=uniform(rng, 0.04, 0.06, scale),
+                                swing_rise=0.25, heel_strike=0.0, toe_off=0.5, arm_swing=0.0)
+    plan = gait_plan(start_xy=np.zeros(2), start_yaw=0.0, half_width=width, toe_out=0.0, steps=steps,
+                     duration=steps[-1].land + _SHIFT + _SETTLE, style=style, geometry=geometry, fps=fps,
+                     settle=_SHIFT)
+    t = np.arange(plan.frame_count) / fps
+    # The count: 0 at the first touchdown, 1 at the next, ...
+    beat = np.interp(t, [s.land for s in steps], np.arange(len(steps)))
+    opened = 0.5 + 0.5 * np.cos(np.pi * beat)
+    raised = 0.5 - 0.5 * np.cos(0.5 * np.pi * beat)
+    lift, sweep = uniform(rng, 0.3, 0.8, scale), uniform(rng, 0.2, 0.6, scale)
+    envelope = _arm_envelope(t)
+    joints = np.array(plan.joint_target)
+    for side in SIDES:
+        for name, value in arm(side, pitch=-sweep * raised * envelope, roll=(0.1 + lift * opened) * envelope,
+                               elbow=(0.2 + 0.6 * (1.0 - opened)) * envelope).items():
             joints[:, robot.JOINT_NAMES.index(name)] += value
     return dataclasses.replace(plan, joint_target=joints)
 
