@@ -47,6 +47,9 @@ _MIN_GAP = 0.16
 """Smallest lateral distance [m] between the two feet's link origins."""
 _MAX_TURN = 0.3
 """Largest body turn [rad] per step."""
+_MAX_LATERAL_STEP = 0.15
+"""Largest sideways body move [m] per step: the feet open to about 0.31 m, and wider the leg under the CoM leans
+more than the G1's ankle roll (±0.26 rad) lets a flat foot follow."""
 
 
 def walking_cadence(speed: float) -> float:
@@ -118,6 +121,10 @@ def _straight(direction: float) -> Planner:
     def plan(rng, scale, geometry, fps, duration, *, speed_range=(0.2, 1.4)) -> Plan:
         speed = uniform(rng, *speed_range, scale)
         step_time, double = _timed(rng, speed)
+        lateral = speed * abs(np.sin(direction))
+        if lateral * step_time > _MAX_LATERAL_STEP:  # quicker steps rather than wider ones
+            shorter = _MAX_LATERAL_STEP / (lateral * step_time)
+            step_time, double = step_time * shorter, double * shorter
         count = _step_count(duration, step_time)
         length = speed * step_time
         moves = np.zeros((count, 3))
