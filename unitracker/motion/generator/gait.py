@@ -222,8 +222,8 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         swinging = (times >= step.lift) & (times < step.land)
         s = (times[swinging] - step.lift) / (step.land - step.lift)
         # A walking foot rises before it moves across; a running foot moves off at once, as the body runs ahead.
-        # A running foot also clears the ground quickly (a step of 2.5 cm over the first and last 12 % of the
-        # swing), so that its sole does not skim the floor while it moves.
+        # A running foot also clears the ground quickly (_RUN_CLEARANCE over the first and last _RUN_CLEARANCE_RISE
+        # of the swing), so that its sole does not skim the floor while it moves.
         if style.running:
             # The foot moves ahead over the whole swing (arriving early, it would wait for the body in front of
             # it, then be pulled back), its height peaking at swing_peak: the heel rises behind the body.
