@@ -273,6 +273,13 @@ def test_real_derivatives_come_from_training_clips_only(walk_clip):
     manifest = build_manifest([train, test, *derived])
     assert set(manifest.names(Split.TRAIN)) == {train.name, *(c.name for c in derived)}
     assert manifest.names(Split.TEST) == (test.name,)
+    # Derived in two processes: the same clips and notes, in the same order.
+    other = real("walk_other")
+    serial = real_derivatives([train, other], [], test_stems=REAL_TEST_STEMS, stress_stems=REAL_STRESS_STEMS)
+    parallel = real_derivatives([train, other], [], test_stems=REAL_TEST_STEMS, stress_stems=REAL_STRESS_STEMS,
+                                workers=2)
+    assert [c.name for c in parallel[0]] == [c.name for c in serial[0]] and parallel[1] == serial[1]
+    assert all(np.array_equal(a.body_pos_w, b.body_pos_w) for a, b in zip(parallel[0], serial[0]))
 
 
 def test_evaluation_group_of_a_clip_name():

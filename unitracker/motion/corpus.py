@@ -103,20 +103,21 @@ REAL_COMPOSITIONS_PER_CLIP = 1
 
 
 def real_derivatives(real: list[MotionClip], procedural: list[MotionClip], *, test_stems: tuple[str, ...],
-                     stress_stems: tuple[str, ...]) -> tuple[list[MotionClip], list[str]]:
+                     stress_stems: tuple[str, ...], workers: int = 1) -> tuple[list[MotionClip], list[str]]:
     """Time warps of the real training clips (:data:`REAL_WARP_FACTORS`) and compositions of procedural arm
     motions over their lower bodies, with a note for each that fails its gates.
 
     Only clips whose source stem is neither a test nor a stress stem are derived from, so the test clips keep no
     relatives in training (a derivative falls in its source's split group anyway). The upper bodies come from the
-    ``arms`` clips of the procedural training split, picked by a hash of the real clip's name.
+    ``arms`` clips of the procedural training split, picked by a hash of the real clip's name. With ``workers`` > 1
+    the sources are derived in that many processes (about 24 s on one core for the 24 sources); the result is the
+    same, in the same order.
 
     Returns:
         ``(derived clips, notes)``.
     """
     import zlib
 
-    from unitracker.motion.augment import AugmentationRejected, compose, time_warp
     from unitracker.motion.dataset import Split, build_manifest
     from unitracker.motion.mirror import MIRROR_SUFFIX
 
@@ -126,17 +127,30 @@ def real_derivatives(real: list[MotionClip], procedural: list[MotionClip], *, te
     if arms:
         train_arms = set(build_manifest(arms).names(Split.TRAIN))
         arms = [c for c in arms if c.name in train_arms]
+    jobs = [(clip, [arms[zlib.crc32(f"{clip.name}:{k}".encode()) % len(arms)]
+                    for k in range(REAL_COMPOSITIONS_PER_CLIP if arms else 0)]) for clip in sources]
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = list(pool.map(_derive, *zip(*jobs)))
+    else:
+        results = [_derive(clip, uppers) for clip, uppers in jobs]
+    derived = [clip for clips, _ in results for clip in clips]
+    notes = [note for _, clip_notes in results for note in clip_notes]
+    return derived, notes
+
+
+def _derive(clip: MotionClip, uppers: list[MotionClip]) -> tuple[list[MotionClip], list[str]]:
+    """The time warps of one real clip and its compositions under ``uppers``, with a note per rejected one."""
+    from unitracker.motion.augment import AugmentationRejected, compose, time_warp
+
     derived, notes = [], []
-    for clip in sources:
-        for factor in REAL_WARP_FACTORS:
-            try:
-                derived.append(time_warp(clip, factor))
-            except AugmentationRejected as e:
-                notes.append(f"left out {e.clip_name}: {'; '.join(e.violations)}")
-        for k in range(REAL_COMPOSITIONS_PER_CLIP if arms else 0):
-            upper = arms[zlib.crc32(f"{clip.name}:{k}".encode()) % len(arms)]
-            try:
-                derived.append(compose(upper, clip))
-            except AugmentationRejected as e:
-                notes.append(f"left out {e.clip_name}: {'; '.join(e.violations)}")
+    for make in [lambda f=f: time_warp(clip, f) for f in REAL_WARP_FACTORS] + [
+            lambda u=u: compose(u, clip) for u in uppers]:
+        try:
+            derived.append(make())
+        except AugmentationRejected as e:
+            notes.append(f"left out {e.clip_name}: {'; '.join(e.violations)}")
     return derived, notes

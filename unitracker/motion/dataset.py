@@ -354,7 +354,8 @@ def default_dataset(config: DatasetConfig = DatasetConfig(), *, real_cache: Path
             from unitracker.motion.corpus import real_derivatives
 
             derived, derived_notes = real_derivatives(list(real.clips), clips, test_stems=config.split.real_test_stems,
-                                                      stress_stems=config.split.real_stress_stems)
+                                                      stress_stems=config.split.real_stress_stems,
+                                                      workers=config.workers)
             clips += derived
             notes += derived_notes
         if real.unavailable_reason:
