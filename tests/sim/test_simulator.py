@@ -9,7 +9,7 @@ import pytest
 import warp as wp
 
 from unitracker.sim import SimConfig, Simulator
-from unitracker.sim.engine import CONVERGENCE_BITS
+from unitracker.sim.engine import convergence_bits
 
 STIFF = 10.0
 """Gain scale at which the G1 holds its default pose unactuated (nominal gains do not; that is physics)."""
@@ -129,4 +129,4 @@ def test_exhausted_iteration_budget_is_not_an_overflow(device):
         sim.step()
         raw |= int(np.bitwise_or.reduce(sim._observe_last.overflow.numpy()))
         assert np.all(sim.overflow.numpy() == 0)
-    assert raw & CONVERGENCE_BITS
+    assert raw & convergence_bits()

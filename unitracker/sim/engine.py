@@ -15,32 +15,30 @@ import warp as wp
 from unitracker.layout import ROOT_COORD_COUNT
 from unitracker.sim.builder import SimConfig, build_model
 
-__all__ = ["CONVERGENCE_BITS", "Simulator"]
+__all__ = ["Simulator", "convergence_bits"]
 
 
-def _convergence_bits() -> int:
+def convergence_bits() -> int:
+    """The solver's overflow bits that flag an exhausted iteration budget, not a capacity overflow.
+
+    A fixed budget (the RL setting) often ends before convergence; the step is still valid, so these bits are dropped
+    from :attr:`Simulator.overflow`. (MuJoCo-Warp is imported here, not with the module, to keep imports fast.)
+    """
     from mujoco_warp import OverflowType
 
     return int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
-
-
-CONVERGENCE_BITS = wp.constant(_convergence_bits())
-"""Solver bits that flag an exhausted iteration budget, not a capacity overflow.
-
-A fixed budget (the RL setting) often ends before convergence; the step is still valid, so these bits are dropped
-from :attr:`Simulator.overflow`.
-"""
 
 
 @wp.kernel
 def _accumulate_overflow(
     # In:
     step_overflow_in: wp.array[wp.int32],
+    ignored_bits: int,
     # Out:
     overflow_out: wp.array[wp.int32],
 ):
     world = wp.tid()
-    overflow_out[world] = overflow_out[world] | (step_overflow_in[world] & ~CONVERGENCE_BITS)
+    overflow_out[world] = overflow_out[world] | (step_overflow_in[world] & ~ignored_bits)
 
 
 @wp.kernel
@@ -83,7 +81,7 @@ class Simulator:
         state: The one state (the solver steps it in place).
         control: PD targets: ``control.joint_target_q`` in the coordinate layout (7 free-base slots unused).
         overflow: Per-world OR of the solver's overflow bitmask over the last control step, without
-            :data:`CONVERGENCE_BITS`, shape [world_count].
+            :func:`convergence_bits`, shape [world_count].
         feet_force: Contact force on each foot [N], world frame, shape [world_count * 2], rows
             ``[w0 left, w0 right, w1 left, ...]``, from the last substep.
     """
@@ -100,11 +98,10 @@ class Simulator:
             self.model, njmax=config.njmax, nconmax=config.nconmax,
             iterations=config.iterations, ls_iterations=config.ls_iterations,
         )
-        # A fixed solver budget (the RL setting) often ends before convergence; MuJoCo-Warp would printf that from
-        # every world every substep. Capacity overflows still print, and the guards count them per world.
-        from mujoco_warp import OverflowType
-
-        self.solver.mjw_model.opt.warn_overflow &= ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+        # MuJoCo-Warp would printf an exhausted iteration budget from every world every substep. Capacity overflows
+        # still print, and the guards count them per world.
+        self._convergence_bits = convergence_bits()
+        self.solver.mjw_model.opt.warn_overflow &= ~self._convergence_bits
         self.state = self.model.state()
         self.control = self.model.control()
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state)
@@ -143,7 +140,7 @@ class Simulator:
             self.state.clear_forces()
             self.solver.step(self.state, self.state, self.control, self._contacts if last else None, dt,
                              observables=observables)
-            wp.launch(_accumulate_overflow, dim=self.world_count, inputs=[observables.overflow],
+            wp.launch(_accumulate_overflow, dim=self.world_count, inputs=[observables.overflow, self._convergence_bits],
                       outputs=[self.overflow], device=self.device)
         self._feet_sensor.update(self.state, self._contacts, observables=self._observe_last)
 
