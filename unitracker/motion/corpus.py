@@ -14,6 +14,7 @@ from enum import StrEnum
 
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.generator.families import ALL_FAMILIES, FAMILIES, LOCOMOTION_FAMILIES, WHOLE_BODY_FAMILIES
+from unitracker.motion.sources import AMP_CLIP_PREFIX
 
 __all__ = ["REAL_COMPOSITIONS_PER_CLIP", "REAL_WARP_FACTORS", "CorpusConfig", "EvaluationGroup", "corpus_clips",
            "evaluation_group", "evaluation_group_of_clip", "real_derivatives"]
@@ -64,7 +65,7 @@ def evaluation_group(family: str) -> str:
 
 def evaluation_group_of_clip(name: str) -> str:
     """The :class:`EvaluationGroup` of a clip by its dataset name (``proc/<family>/<seed>``, ``amp/<stem>``)."""
-    if name.startswith("amp/"):
+    if name.startswith(AMP_CLIP_PREFIX):
         return EvaluationGroup.REAL
     if name.startswith("proc/"):
         return evaluation_group("proc/" + name.split("/")[1])
@@ -122,7 +123,7 @@ def real_derivatives(real: list[MotionClip], procedural: list[MotionClip], *, te
     from unitracker.motion.mirror import MIRROR_SUFFIX
 
     held_out = set(test_stems) | set(stress_stems)
-    sources = [c for c in real if c.name.removeprefix("amp/").removesuffix(MIRROR_SUFFIX) not in held_out]
+    sources = [c for c in real if c.name.removeprefix(AMP_CLIP_PREFIX).removesuffix(MIRROR_SUFFIX) not in held_out]
     arms = [c for c in procedural if c.name.startswith("proc/arms/")]
     if arms:
         train_arms = set(build_manifest(arms).names(Split.TRAIN))
