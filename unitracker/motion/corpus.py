@@ -4,7 +4,7 @@ The embedded default set (25 seeds of each quasi-static family) is what the test
 what a universal teacher trains on: with the real clips, it also holds time warps of the real training clips and
 procedural arm motions over their lower bodies (:func:`real_derivatives`). It is deterministic (clips are functions
 of family and seed), cached in the user cache like the default set, and generated in parallel, so that a fresh GPU
-machine rebuilds it in about a minute and a half on 16 cores rather than carrying it.
+machine rebuilds it on its 16 cores in about two and a half minutes rather than carrying it.
 """
 
 from __future__ import annotations
@@ -148,10 +148,11 @@ def _derive(clip: MotionClip, uppers: list[MotionClip]) -> tuple[list[MotionClip
     from unitracker.motion.augment import AugmentationRejected, compose, time_warp
 
     derived, notes = [], []
-    for make in [lambda f=f: time_warp(clip, f) for f in REAL_WARP_FACTORS] + [
-            lambda u=u: compose(u, clip) for u in uppers]:
+    jobs = [(time_warp, (clip, factor)) for factor in REAL_WARP_FACTORS]
+    jobs += [(compose, (upper, clip)) for upper in uppers]
+    for make, arguments in jobs:
         try:
-            derived.append(make())
+            derived.append(make(*arguments))
         except AugmentationRejected as e:
             notes.append(f"left out {e.clip_name}: {'; '.join(e.violations)}")
     return derived, notes
