@@ -173,14 +173,18 @@ def log_means(run_dir: Path, window: int) -> dict[str, float | None]:
     return means
 
 
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
     """``results.csv``, ``results.json`` and ``table.md`` of the sweep's rows."""
     directory.mkdir(parents=True, exist_ok=True)
     paths = [directory / "results.csv", directory / "results.json", directory / "table.md"]
-    with open(paths[0], "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    _write_csv(paths[0], rows)
     paths[1].write_text(json.dumps(rows, indent=1))
     logged = [tag.split("/")[-1] for tag in LOG_TAGS]
     lines = [f"# {title}", "", "| value | iterations | train wall s | split | noise | SR | MPKPE mm | Vel-Dist | "
@@ -198,10 +202,7 @@ def write_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
 def write_group_tables(directory: Path, rows: list[dict], title: str) -> list[Path]:
     """``groups.csv`` and ``groups.md``: the rows per evaluation group (static, locomotion, whole-body, real)."""
     paths = [directory / "groups.csv", directory / "groups.md"]
-    with open(paths[0], "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    _write_csv(paths[0], rows)
     lines = [f"# {title}: per evaluation group", "",
              "| value | split | noise | group | clips | SR | MPKPE mm | Vel-Dist | Acc-Dist |", "|" + "---|" * 9]
     lines += [f"| {r['value']} | {r['split']} | {r['noise_level']} | {r['group']} | {r['clips']} "
