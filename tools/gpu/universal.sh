@@ -4,18 +4,30 @@
 # seconds with real clips weighing REAL_WEIGHT in the start draws, and scores the checkpoint per evaluation group on
 # SPLITS (default: test; none with SPLITS=" "). Back: the shipped policy, the leg's log, the scores (summary JSON and
 # per-clip CSV), the run's TensorBoard events. LEG: the leg's number (names the files).
+#
+# DETACH=1 runs the training in a session of its own that outlives the call, so that one leg can train longer than
+# a call may last and pays the dataset read, kernel builds and graph capture (about 140 s) once: the call that starts
+# it, and every later call with the same LEG, waits up to WAIT seconds (default 560) for it, returns its log so far,
+# and once it has ended ships and scores as above. Keep the calls within 30 s of each other, or the machine is lost.
 source tools/gpu/common.sh
+call_start=$(date +%s)
 BUDGET=${BUDGET:-420}
 LEG=${LEG:-1}
 INIT=${INIT:-checkpoints/teacher.pt}
 REAL_WEIGHT=${REAL_WEIGHT:-1}
-RUN=runs/universal
+WAIT=${WAIT:-560}
+RUN=$PWD/runs/universal
 DATA="--corpus --workers 16 --real"
 score() {  # score CHECKPOINT SPLIT TAG
   python train/evaluate.py --checkpoint "$1" $DATA --split "$2" --device cuda --env-count 4096 \
     --out-dir /tmp/eval_$3 > /tmp/eval_$3.log 2>&1
   tail -8 /tmp/eval_$3.log
   cp /tmp/eval_$3/summary.json $OUT/summary_$3.json; cp /tmp/eval_$3/clips.csv $OUT/clips_$3.csv
+}
+finish() {  # ship, return the events, score
+  python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
+  tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard  # the periodic evaluations, for the curve
+  for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
 }
 if [ ! -f /tmp/ucache/.corpus ]; then
   start=$(date +%s)
@@ -28,10 +40,24 @@ else
   FROM="--init $INIT --curriculum.start 1.0"
   if [ -n "$SCORE_INIT" ]; then score $INIT test leg0_test; fi
 fi
-echo "universal leg $LEG: $FROM, budget $BUDGET s"
-python train/teacher.py --device cuda --env-count 4096 $DATA --run-dir $RUN --time-budget-s $BUDGET \
-  --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 --real-clip-weight $REAL_WEIGHT $FROM 2>&1 | quiet > $OUT/leg$LEG.log
+TRAIN="python train/teacher.py --device cuda --env-count 4096 $DATA --run-dir $RUN --time-budget-s $BUDGET"
+TRAIN="$TRAIN --eval-every 100 --iterations 100000 --reward.keypoint-sigma 0.15 --real-clip-weight $REAL_WEIGHT"
+if [ -z "$DETACH" ]; then
+  echo "universal leg $LEG: $FROM, budget $BUDGET s"
+  $TRAIN $FROM 2>&1 | quiet > $OUT/leg$LEG.log
+  tail -3 $OUT/leg$LEG.log
+  finish
+  exit
+fi
+leg=/tmp/universal_leg$LEG  # .log, .rc (once ended), src/ (the code it runs)
+if [ ! -d $leg.src ]; then
+  echo "universal leg $LEG (detached): $FROM, budget $BUDGET s"
+  mkdir -p $leg.src && cp -a train unitracker checkpoints assets pyproject.toml $leg.src/
+  (cd $leg.src && PYTHONPATH=/tmp/site:$leg.src setsid nohup bash -c "$TRAIN $FROM > $leg.log 2>&1; echo \$? > $leg.rc" \
+    < /dev/null > /dev/null 2>&1 &)
+fi
+while [ ! -f $leg.rc ] && [ $(( $(date +%s) - call_start )) -lt $WAIT ]; do sleep 5; done
+quiet < $leg.log > $OUT/leg$LEG.log
 tail -3 $OUT/leg$LEG.log
-python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
-tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard  # the periodic evaluations, for the curve
-for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
+if [ -f $leg.rc ]; then echo "leg $LEG ended with exit code $(cat $leg.rc)"; finish
+else echo "leg $LEG still training after $(( $(date +%s) - call_start )) s of this call"; fi
