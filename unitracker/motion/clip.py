@@ -78,20 +78,18 @@ class MotionClip:
         return self.body_quat_w[:, 0]
 
 
-def _rotations(*quats: np.ndarray):
-    """scipy Rotations of (x, y, z, w) quaternions broadcast together, flattened, and the broadcast shape."""
-    from scipy.spatial.transform import Rotation
-
-    arrays = np.broadcast_arrays(*(np.asarray(q, dtype=np.float64) for q in quats))
-    shape = arrays[0].shape[:-1]
-    return [Rotation.from_quat(np.array(q.reshape(-1, 4))) for q in arrays], shape  # writable copies for scipy
+def _unit(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` of unit (x, y, z, w) quaternions, broadcast over leading axes (scipy's
-    composition, which keeps the product's sign)."""
-    (ra, rb), shape = _rotations(a, b)
-    return (ra * rb).as_quat().reshape(*shape, 4)
+    """Hamilton product ``a ⊗ b`` of (x, y, z, w) quaternions, normalised first, broadcast over leading axes (the
+    product's sign is kept)."""
+    a, b = _unit(a), _unit(b)
+    av, aw, bv, bw = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
+    return np.concatenate([aw * bv + bw * av + np.cross(av, bv), aw * bw - np.sum(av * bv, axis=-1, keepdims=True)],
+                          axis=-1)
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -100,13 +98,11 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``v`` rotated by the unit (x, y, z, w) quaternions ``q``, broadcast over leading axes."""
-    from scipy.spatial.transform import Rotation
-
-    q, v = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
-    shape = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
-    rotation = Rotation.from_quat(np.array(np.broadcast_to(q, (*shape, 4)).reshape(-1, 4)))
-    return rotation.apply(np.array(np.broadcast_to(v, (*shape, 3)).reshape(-1, 3))).reshape(*shape, 3)
+    """``v`` rotated by the (x, y, z, w) quaternions ``q`` (normalised first), broadcast over leading axes."""
+    q, v = _unit(q), np.asarray(v, dtype=np.float64)
+    u, w = q[..., :3], q[..., 3:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
 
 
 def quat_continuous(q: np.ndarray) -> np.ndarray:
@@ -122,9 +118,15 @@ def quat_continuous(q: np.ndarray) -> np.ndarray:
 
 
 def _quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vector [rad] of unit (x, y, z, w) quaternions (shortest arc, angle in [0, π])."""
-    (rotation,), shape = _rotations(q)
-    return rotation.as_rotvec().reshape(*shape, 3)
+    """Rotation vector [rad] of (x, y, z, w) quaternions, normalised first (shortest arc, angle in [0, π])."""
+    q = _unit(q)
+    q = np.where(q[..., 3:] < 0.0, -q, q)
+    v, w = q[..., :3], q[..., 3]
+    sin_half = np.linalg.norm(v, axis=-1)
+    small = sin_half < 1e-8  # angle / sin(angle/2) -> 2 / cos(angle/2)
+    scale = np.where(small, 2.0 / np.where(small, w, 1.0),
+                     2.0 * np.arctan2(sin_half, w) / np.where(small, 1.0, sin_half))
+    return v * scale[..., None]
 
 
 def finite_difference_velocities(

@@ -65,13 +65,17 @@ class G1Kinematics:
         Returns:
             ``(body_pos_w [T, 30, 3], body_quat_w [T, 30, 4] (x, y, z, w))``.
         """
-        frame_count = joint_pos.shape[0]
-        pos = np.empty((frame_count, self.model.nbody - 1, 3))
-        quat = np.empty((frame_count, self.model.nbody - 1, 4))
-        for t in range(frame_count):
-            self.set_qpos(root_pos[t], root_quat_xyzw[t], joint_pos[t])
-            pos[t] = self.data.xpos[1:]
-            quat[t] = self.data.xquat[1:][:, [1, 2, 3, 0]]
+        import mujoco
+
+        m, d = self.model, self.data
+        qpos = np.concatenate([root_pos, root_quat_xyzw[:, 3:], root_quat_xyzw[:, :3], joint_pos], axis=-1)
+        pos = np.empty((joint_pos.shape[0], m.nbody, 3))
+        quat = np.empty((joint_pos.shape[0], m.nbody, 4))
+        for t in range(joint_pos.shape[0]):
+            d.qpos[:] = qpos[t]
+            mujoco.mj_kinematics(m, d)
+            pos[t], quat[t] = d.xpos, d.xquat
+        pos, quat = np.ascontiguousarray(pos[:, 1:]), quat[:, 1:][..., [1, 2, 3, 0]]
         return pos, quat_continuous(quat)
 
 
