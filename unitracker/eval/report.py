@@ -13,7 +13,7 @@ from unitracker.eval.figures import save_figure
 from unitracker.eval.metrics import ClipMetrics, pooled_keypoint_errors_mm, summarize
 from unitracker.motion.corpus import EvaluationGroup, evaluation_group
 
-__all__ = ["KEYPOINT_COLUMNS", "summary_line", "write_report"]
+__all__ = ["KEYPOINT_COLUMNS", "comparison_table", "group_table", "summary_line", "write_report"]
 
 KEYPOINT_COLUMNS = ("keypoint", "error_mm", "offset_forward_mm", "offset_left_mm", "offset_up_mm")
 """Header of ``keypoints.csv``."""
@@ -28,6 +28,53 @@ def group_table(summary: dict) -> str:
         lines.append(f"{group:<24}{row['clips']:>7d}{cell('success_rate', 100.0):>8}{cell('mpkpe_mm'):>10}"
                      f"{cell('vel_dist', digits=3):>10}{cell('acc_dist', digits=2):>10}")
     return "\n".join(lines)
+
+
+def comparison_table(summaries: dict[str, dict], *, families: bool = False, gap: tuple[str, str] | None = None) -> str:
+    """Summaries of one set of clips side by side, as a plain-text table: per evaluation group, then over all clips,
+    the clips and each summary's SR and MPKPE.
+
+    Args:
+        summaries: :func:`write_report` summaries (``summary.json``) of the same clips, by column name.
+        families: Also a row per family under its group (in groups of more than one family).
+        gap: ``(a, b)``: also ``b - a`` of two of the columns, SR in points and MPKPE in mm.
+    """
+    first = next(iter(summaries.values()))
+    rows: list[tuple[str, str, str | None]] = []  # (label, summary key, group or family)
+    for group in first["groups"]:
+        rows.append((group, "groups", group))
+        members = [family for family in first["families"] if evaluation_group(family) == group]
+        if families and len(members) > 1:
+            rows += [(f"  {family}", "families", family) for family in members]
+    rows.append(("all", "all", None))
+
+    def cells(summary: dict, key: str, name: str | None) -> tuple[float | None, float | None]:
+        row = summary[key] if name is None else summary[key].get(name, {})
+        rate = row.get("success_rate")
+        return None if rate is None else 100.0 * rate, row.get("mpkpe_mm")
+
+    def text(value: float | None, sign: str = "") -> str:
+        return "n/a" if value is None else f"{value:{sign}.1f}"
+
+    width = max(len(label) for label, _, _ in rows) + 2
+    names = list(summaries) + ([f"{gap[1]} - {gap[0]}"] if gap else [])
+    units = [("SR %", "MPKPE mm")] * len(summaries) + ([("SR pts", "mm")] if gap else [])
+    lines = [f"{'':<{width}}{'':>6}" + "".join(f" | {name:<16}" for name in names),
+             f"{'group / family' if families else 'group':<{width}}{'clips':>6}"
+             + "".join(f" | {sr:>6} {mm:>9}" for sr, mm in units)]
+    for label, key, name in rows:
+        clips = (first[key] if name is None else first[key].get(name, {})).get("clips", 0)
+        line = f"{label:<{width}}{clips:>6d}"
+        for summary in summaries.values():
+            rate, error = cells(summary, key, name)
+            line += f" | {text(rate):>6} {text(error):>9}"
+        if gap:
+            (rate_a, error_a), (rate_b, error_b) = (cells(summaries[g], key, name) for g in gap)
+            rate = None if None in (rate_a, rate_b) else rate_b - rate_a
+            error = None if None in (error_a, error_b) else error_b - error_a
+            line += f" | {text(rate, '+'):>6} {text(error, '+'):>9}"
+        lines.append(line)
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def summary_line(metrics: list[ClipMetrics]) -> dict:
