@@ -10,11 +10,13 @@ Every clip is played once from its first frame with deployable observations only
 rates, layout); see :mod:`unitracker.eval.mujoco_sim`. Prints the per-clip table, the optional gap table against a
 Newton ``clips.csv`` (``train/evaluate.py``), the host time per control step (observation build + onnxruntime),
 and, as its last line, the JSON summary ``{"success_rate", "mpkpe_mm", "vel_dist", "acc_dist", "clips",
-"step_ms"}``. Writes ``clips.csv``, ``summary.json`` and ``summary.png`` under ``--out-dir`` (and the mp4).
+"step_ms"}``. Writes ``clips.csv``, ``summary.json`` and ``summary.png`` under ``--out-dir`` (and the mp4: the
+reference as a ghost beside the robot, played on past a failure, which the metrics stop at, for 2 s).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -25,6 +27,9 @@ import numpy as np
 import tyro
 
 from unitracker import checks
+
+VIDEO_AFTER_FAILURE_S = 2.0
+"""Seconds the video goes on past the robot's first failure (the rendering costs about 0.1 s a frame on a CPU)."""
 
 
 @dataclass(frozen=True)
@@ -49,44 +54,41 @@ class Args:
     out_dir: Path = Path("out/sim2sim")
     """Where the CSV, JSON, PNG and video go."""
     video_clip: str | None = None
-    """Name of a clip to render as mp4 (MuJoCo offscreen; needs MUJOCO_GL=egl or osmesa and imageio-ffmpeg)."""
+    """Name of a clip to render as mp4 (MuJoCo offscreen; needs MUJOCO_GL=egl or osmesa and imageio-ffmpeg): the
+    reference as a ghost beside the robot, to the clip's end or 2 s past the robot's first failure."""
     friction: float = 1.0
     """Sliding friction of the robot's geoms."""
     threads: int = 1
     """onnxruntime intra-op threads."""
+    clip_tables: bool = True
+    """Print the per-clip tables (off: their summaries only; every clip's numbers are in ``clips.csv``)."""
     debug: bool = False
     """Show the traceback of an error instead of its one-line message."""
 
 
 def main(args: Args) -> None:
-    checks.require_positive(threads=args.threads, friction=args.friction, clip_count=args.clip_count)
+    checks.require_positive(clip_count=args.clip_count)
     checks.require_non_negative(seed_count=args.seed_count)
+    check_play_args(args)
+    start = time.perf_counter()
+    clips, families, what = load_clips(args)
+    play(args, clips, families, what, load_s=time.perf_counter() - start)
+
+
+def check_play_args(args: Args) -> None:
+    """What :func:`play` needs of ``args``, checked before any work; with a video, MuJoCo's GL backend chosen (before
+    anything imports mujoco)."""
+    checks.require_positive(threads=args.threads, friction=args.friction)
     checks.require_file("onnx", args.onnx)
     checks.require_writable_dir("out_dir", args.out_dir)
     if args.video_clip is not None:
         from unitracker.eval.offscreen import prefer_egl
 
         prefer_egl()
-    from unitracker.eval.metrics import summarize
-    from unitracker.eval.mujoco_sim import (
-        MujocoSimConfig,
-        MujocoTracker,
-        RenderUnavailableError,
-        check_clip,
-        evaluate_clips,
-        format_clip_table,
-        format_gap_table,
-        gap_table,
-        render_clip_video,
-    )
-    from unitracker.eval.report import summary_line, write_report
-    from unitracker.export.onnx import PolicyFileError, load_policy_onnx
 
-    try:
-        policy = load_policy_onnx(args.onnx, threads=args.threads)
-    except PolicyFileError as e:
-        raise SystemExit(str(e)) from e
-    start = time.perf_counter()
+
+def load_clips(args: Args) -> tuple[list, dict[str, str], str]:
+    """The clips ``args`` name, the family of each clip name, and what they are in words."""
     from unitracker.motion.dataset import DatasetConfig, Split, default_dataset
     from unitracker.motion.io import load_motion_files
     from unitracker.motion.validate import MotionFileError
@@ -113,11 +115,37 @@ def main(args: Args) -> None:
         clips += files
         families |= {clip.name: "file" for clip in files}
         parts.append(f"{len(files)} motion files")
-    what = f"{' + '.join(parts)} ({len(clips)} clips)"
+    return clips, families, f"{' + '.join(parts)} ({len(clips)} clips)"
+
+
+def play(args: Args, clips: list, families: dict[str, str], what: str, *, load_s: float | None = None) -> dict:
+    """Play ``clips`` (``families``: the family of each name; ``what``: them in words; ``load_s``: the seconds they took
+    to load) under ``args.onnx`` (checked by :func:`check_play_args`), print the tables and the timing, write the
+    report and the video; returns the summary (the last line printed)."""
+    from unitracker.eval.metrics import summarize
+    from unitracker.eval.mujoco_sim import (
+        MujocoSimConfig,
+        MujocoTracker,
+        RenderUnavailableError,
+        check_clip,
+        evaluate_clips,
+        format_clip_table,
+        format_gap_table,
+        gap_table,
+        render_clip_video,
+    )
+    from unitracker.eval.report import summary_line, write_report
+    from unitracker.export.onnx import PolicyFileError, load_policy_onnx
+
+    try:
+        policy = load_policy_onnx(args.onnx, threads=args.threads)
+    except PolicyFileError as e:
+        raise SystemExit(str(e)) from e
     if not clips:
         raise SystemExit("no clips to play")
-    print(f"{what}, {sum(c.duration for c in clips):.0f} s of motion ({time.perf_counter() - start:.1f} s to load); "
-          f"policy {args.onnx}: obs {policy.contract.obs_size}, {policy.contract.control_rate_hz:g} Hz control, "
+    loaded = "" if load_s is None else f" ({load_s:.1f} s to load)"
+    print(f"{what}, {sum(c.duration for c in clips):.0f} s of motion{loaded}; policy {args.onnx}: obs "
+          f"{policy.contract.obs_size}, {policy.contract.control_rate_hz:g} Hz control, "
           f"{policy.contract.physics_rate_hz:g} Hz physics")
 
     try:
@@ -131,15 +159,20 @@ def main(args: Args) -> None:
     rollouts = evaluate_clips(policy, clips, config=config, progress="mujoco")
     seconds = time.perf_counter() - start
     metrics = [r.metrics for r in rollouts]
-    print(format_clip_table(rollouts))
+    if args.clip_tables:
+        print(format_clip_table(rollouts))
     steps = sum(len(r.step_ms) for r in rollouts)
     print(f"played {steps} control steps in {seconds:.1f} s ({steps / seconds:.0f} steps/s, "
           f"{steps / seconds / policy.contract.control_rate_hz:.1f}x real time)")
 
     if args.newton_csv is not None:
         rows = gap_table(metrics, args.newton_csv)
-        print(f"Newton ({args.newton_csv}) vs MuJoCo, {len(rows)} shared clips (gap = MuJoCo - Newton):")
-        print(format_gap_table(rows))
+        differ = [f"{r['clip']} ({int(r['success_newton'])}/{int(r['success_mujoco'])})"
+                  for r in rows if r["success_newton"] != r["success_mujoco"]]
+        print(f"Newton ({args.newton_csv}) vs MuJoCo, {len(rows)} shared clips (gap = MuJoCo - Newton): success "
+              f"differs on {len(differ)}{': ' + ', '.join(differ) if differ else ''} (Newton/MuJoCo)")
+        if args.clip_tables:
+            print(format_gap_table(rows))
 
     step_ms = np.concatenate([r.step_ms for r in rollouts])
     timing = {"mean": float(step_ms.mean()), "p50": float(np.percentile(step_ms, 50)),
@@ -150,14 +183,21 @@ def main(args: Args) -> None:
               f"{args.threads} thread)")
 
     if args.video_clip is not None:
-        chosen = [c for c in clips if c.name == args.video_clip]
+        chosen = [(c, r) for c, r in zip(clips, rollouts) if c.name == args.video_clip]
         if not chosen:
             print(f"skipping video: no clip named {args.video_clip!r} in the played clips")
         else:
-            path = args.out_dir / f"{args.video_clip.replace('/', '_')}.mp4"
-            try:
-                render_clip_video(MujocoTracker(policy, config=config), chosen[0], path)
-                print(f"wrote {path}")
+            (clip, rollout), path = chosen[0], args.out_dir / f"{args.video_clip.replace('/', '_')}.mp4"
+            start = time.perf_counter()
+            try:  # past a failure: the robot falling or left behind by its ghost is the picture
+                render_clip_video(MujocoTracker(policy, config=dataclasses.replace(config, early_termination=False)),
+                                  clip, path, after_failure_s=VIDEO_AFTER_FAILURE_S)
+                failed = ("tracked to the end" if rollout.failure_step is None else
+                          f"the robot fails ({rollout.metrics.failure}) at "
+                          f"{rollout.failure_step / policy.contract.control_rate_hz:.1f} s, where its metrics end and "
+                          f"the video {VIDEO_AFTER_FAILURE_S:g} s later")
+                print(f"wrote {path} ({clip.name}, {clip.duration:.1f} s, the reference as a ghost beside the robot; "
+                      f"{failed}; rendered in {time.perf_counter() - start:.0f} s)")
             except RenderUnavailableError as e:
                 print(f"skipping video: {e}")
 
@@ -166,7 +206,9 @@ def main(args: Args) -> None:
         print(f"wrote {path}")
     overall = summarize(metrics)
     print(f"success rate {100 * overall.success_rate:.1f} %, MPKPE {overall.mpkpe_mm:.1f} mm")
-    print(json.dumps(summary_line(metrics) | {"step_ms": timing}, allow_nan=False))
+    result = summary_line(metrics) | {"step_ms": timing}
+    print(json.dumps(result, allow_nan=False))
+    return result
 
 
 if __name__ == "__main__":

@@ -310,6 +310,43 @@ def test_video_or_a_clear_skip(onnx_policy, clips, tmp_path):
         pytest.skip(f"no video here (MUJOCO_GL={env['MUJOCO_GL']}): {result.stdout.strip()[-300:]}")
     assert result.returncode == 0, result.stderr[-3000:]
     assert out.stat().st_size > 0
+    import imageio.v3 as iio
+
+    assert sum(1 for _ in iio.imiter(out)) == 6, "25 fps of a 50 Hz clip: every other control step of 12"
+
+
+def test_video_camera_shows_the_ghost_beside_the_robot_and_both_in_view(mujoco_model):
+    """The video's ghost stands to the robot's right in the picture, and the camera keeps both in view as they part
+    (checked by projecting their roots through the camera MuJoCo builds, no GL context needed)."""
+    import mujoco
+
+    from unitracker.eval.mujoco_sim import frame_both, ghost_offset_w
+
+    data = mujoco.MjData(mujoco_model)
+    mujoco.mj_forward(mujoco_model, data)
+    half_height = np.tan(np.radians(mujoco_model.vis.global_.fovy) / 2)
+    camera = mujoco.MjvCamera()
+    for walked in (0.0, 2.0, 6.0):  # the reference walks on along +x, the robot stays
+        robot_root = np.array([0.0, 0.0, 0.78])
+        ghost_root = robot_root + np.array([walked, 0.0, 0.0]) + ghost_offset_w(0.9)
+        frame_both(camera, robot_root, ghost_root)
+        scene = mujoco.MjvScene(mujoco_model, maxgeom=100)
+        mujoco.mjv_updateScene(mujoco_model, data, mujoco.MjvOption(), None, camera, mujoco.mjtCatBit.mjCAT_ALL,
+                               scene)
+        eye, forward, up = (np.array(getattr(scene.camera[0], k)) for k in ("pos", "forward", "up"))
+        right = np.cross(forward, up)
+
+        def image_xy(point):
+            v = point - eye
+            return np.array([v @ right, v @ up]) / (v @ forward)  # tangent of the angle off the view axis
+
+        robot_xy, ghost_xy = image_xy(robot_root), image_xy(ghost_root)
+        for xy in (robot_xy, ghost_xy):
+            assert abs(xy[0]) < half_height * 4 / 3 and abs(xy[1]) < half_height, (walked, xy)
+        if walked == 0.0:
+            assert ghost_xy[0] - robot_xy[0] > 0.3 and abs(ghost_xy[1] - robot_xy[1]) < 0.05, "beside, to the right"
+    np.testing.assert_allclose(np.linalg.norm(ghost_offset_w(0.9)), 0.9)
+    assert ghost_offset_w(0.9)[2] == 0.0 and not ghost_offset_w(0.0).any()
 
 
 def test_export_and_sim2sim_scripts_run(clips, tmp_path):

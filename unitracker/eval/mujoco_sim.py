@@ -20,6 +20,7 @@ stops being finite; the rollout ends at the clip's last frame. Metrics are
 from __future__ import annotations
 
 import csv
+import math
 import time
 import xml.etree.ElementTree as ElementTree
 from collections.abc import Callable, Sequence
@@ -56,8 +57,10 @@ __all__ = [
     "evaluate_clips",
     "format_clip_table",
     "format_gap_table",
+    "frame_both",
     "g1_mjcf_text",
     "gap_table",
+    "ghost_offset_w",
     "render_clip_video",
 ]
 
@@ -465,10 +468,46 @@ class RenderUnavailableError(RuntimeError):
     """No offscreen OpenGL context (set ``MUJOCO_GL=egl`` or ``osmesa`` before starting Python) or no video writer."""
 
 
+VIDEO_AZIMUTH_DEG = 147.0
+"""Direction the video camera looks [deg about z, MuJoCo's free-camera azimuth]: at the robot from its front right
+(a clip starts facing +x), as the MJCF's ``tracking`` camera."""
+VIDEO_ELEVATION_DEG = -10.0
+"""Video camera elevation [deg] (negative: looking down)."""
+VIDEO_LOOKAT_HEIGHT = 0.65
+"""Height [m] the video camera looks at (about the standing G1's hips), fixed so the view does not bob."""
+
+
+def ghost_offset_w(offset: float, *, azimuth_deg: float = VIDEO_AZIMUTH_DEG) -> np.ndarray:
+    """The world-frame shift [m], shape [3], that draws the ghost ``offset`` metres to the right of the robot in a
+    video looking along ``azimuth_deg``: the camera's horizontal right axis, so robot and ghost stand side by side."""
+    azimuth = np.radians(azimuth_deg)
+    return offset * np.array([np.sin(azimuth), -np.cos(azimuth), 0.0])
+
+
+def frame_both(camera, robot_pos_w: np.ndarray, ghost_pos_w: np.ndarray, *, min_distance: float = 2.6) -> None:
+    """Point a free ``mujoco.MjvCamera`` at the middle of the robot's and the ghost's roots [m, world frame], from far
+    enough that both stay in view as they part (a robot left behind by its walking reference)."""
+    import mujoco
+
+    middle = 0.5 * (np.asarray(robot_pos_w, np.float64) + np.asarray(ghost_pos_w, np.float64))
+    apart = float(np.linalg.norm(np.asarray(robot_pos_w)[:2] - np.asarray(ghost_pos_w)[:2]))
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = (middle[0], middle[1], VIDEO_LOOKAT_HEIGHT)
+    camera.distance = max(min_distance, 0.9 * apart + 1.6)  # 45 deg fovy at 4:3: 0.55 m of width per metre away
+    camera.azimuth = VIDEO_AZIMUTH_DEG
+    camera.elevation = VIDEO_ELEVATION_DEG
+
+
 def render_clip_video(tracker: MujocoTracker, clip: MotionClip, path: str | Path, *, width: int = 640,
-                      height: int = 480, camera: str = "tracking", ghost: bool = True) -> ClipRollout:
-    """Play ``clip`` and write an mp4 of it at the control rate, from MuJoCo's offscreen renderer; with ``ghost``
-    the reference pose is drawn beside the robot (:func:`add_reference_ghost`).
+                      height: int = 480, fps: float = 25.0, ghost: bool = True, ghost_offset: float = 0.9,
+                      after_failure_s: float | None = None, shadows: bool = False) -> ClipRollout:
+    """Play ``clip`` and write an mp4 of it from MuJoCo's offscreen renderer, at ``fps`` (every control step whose
+    time falls on a video frame; at most the control rate); with ``ghost`` the reference pose is drawn as a ghost
+    (:func:`add_reference_ghost`) ``ghost_offset`` metres to the robot's right in the picture
+    (:func:`ghost_offset_w`; 0: over the robot), the camera following the two (:func:`frame_both`). The rollout plays
+    as ``tracker.config`` says (with ``early_termination`` it ends at the first failure); ``after_failure_s`` ends
+    the video that long after the first failure. No reflections, and no shadows unless ``shadows``: on a CPU renderer
+    (llvmpipe) a frame of the G1's meshes took 150 ms with both and 40 ms without.
 
     Raises:
         RenderUnavailableError: when imageio (with imageio-ffmpeg) is missing or no GL context can be created.
@@ -485,12 +524,25 @@ def render_clip_video(tracker: MujocoTracker, clip: MotionClip, path: str | Path
     except Exception as e:  # EGL, OSMesa and GLFW each fail with their own exception types
         raise RenderUnavailableError(f"no offscreen OpenGL context ({type(e).__name__}); set MUJOCO_GL=egl or "
                                      f"MUJOCO_GL=osmesa before starting Python") from e
-    frames = []
+    frames, camera = [], mujoco.MjvCamera()
+    shift = ghost_offset_w(ghost_offset if ghost else 0.0)
+    stride = max(1, round(tracker.contract.control_rate_hz / fps))
+    steps = iter(range(clip.frame_count))
+    end_s = math.inf
 
     def capture(t: MujocoTracker) -> None:
+        nonlocal end_s
+        if after_failure_s is not None and end_s == math.inf and t.failure():
+            end_s = t.time + after_failure_s
+        if next(steps) % stride or t.time > end_s:
+            return
+        reference = t.reference_now.body_pos_w[0] + shift
+        frame_both(camera, t.data.qpos[:3], reference[0])
         renderer.update_scene(t.data, camera=camera)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         if ghost:
-            add_reference_ghost(renderer.scene, t.model, t.reference_now.body_pos_w[0])
+            add_reference_ghost(renderer.scene, t.model, reference)
         frames.append(renderer.render().copy())
 
     try:
@@ -499,5 +551,5 @@ def render_clip_video(tracker: MujocoTracker, clip: MotionClip, path: str | Path
         renderer.close()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimwrite(path, frames, fps=tracker.contract.control_rate_hz)
+    imageio.mimwrite(path, frames, fps=tracker.contract.control_rate_hz / stride)
     return rollout
