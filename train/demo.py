@@ -150,7 +150,7 @@ def main(args: Args) -> None:
           f"{args.split} clips: {len(clips)} ({', '.join(f'{group} {n}' for group, n in counts.items())}), "
           f"{sum(c.duration for c in clips):.0f} s of motion ({time.perf_counter() - start:.1f} s to load)")
     if shown.real_note:
-        print(f"no real clips: {shown.real_note}")
+        print(shown.real_note)
 
     library = MotionLibrary.from_clips(clips, device=args.device)
     env_count = min(args.env_count, len(clips))
