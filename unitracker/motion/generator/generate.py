@@ -21,7 +21,7 @@ from unitracker.motion.generator.ik import IKConfig, IKResult, solve_plan
 __all__ = ["GENERATOR_VERSION", "LICENCE", "GateFailure", "GeneratorConfig", "cache_root", "clip_name",
            "generate_clip", "generate_clip_and_report", "generate_default_clips", "source_digest"]
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 """Version of the generator's output. Bump it whenever a change alters any generated array: it keys the cache
 folder. Each cache file also records :func:`source_digest`, so that a file written by other code of the same
 version (an edit that forgot the bump) is regenerated rather than served."""

@@ -25,7 +25,7 @@ import numpy as np
 from unitracker import robot
 from unitracker.motion.generator.geometry import RobotGeometry
 from unitracker.motion.generator.plan import Plan
-from unitracker.motion.generator.profiles import rot_rpy, rotvec_between
+from unitracker.motion.generator.profiles import rot_rpy
 
 __all__ = ["IKConfig", "IKResult", "solve_plan"]
 
@@ -97,10 +97,11 @@ _ROOT_DOF_COUNT = 6
 """Dofs of the pelvis free joint: the first unknowns of every step, before the leg joints."""
 
 
-def _consecutive(*sizes: int) -> list[slice]:
-    """Consecutive slices of the given lengths, from 0."""
-    ends = np.cumsum(sizes)
-    return [slice(int(e - n), int(e)) for e, n in zip(ends, sizes)]
+def _view_or_gather(indices: np.ndarray) -> slice | np.ndarray:
+    """``indices`` as a slice when they are consecutive (indexing with it gives a view, not a copy)."""
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
 
 
 def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig()) -> IKResult:
@@ -110,54 +111,65 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
 
     model, data = geometry.kinematics.model, geometry.kinematics.data
     legs = geometry.leg_joints
-    leg_count, foot_count = len(legs), len(geometry.foot_body_ids)
+    feet, pelvis = geometry.foot_body_ids, geometry.pelvis_body_id
     other = np.setdiff1d(np.arange(len(robot.JOINT_NAMES)), legs)
-    cols = np.concatenate([geometry.root_dof + np.arange(_ROOT_DOF_COUNT), geometry.joint_dof[legs]])
-    unknown_count = len(cols)
-    if np.array_equal(cols, np.arange(unknown_count)):
-        cols = slice(0, unknown_count)  # the MJCF lists the legs first: a view instead of a gather
-    leg_qpos = geometry.joint_qpos[legs]
+    # The MJCF lists the legs first: their dofs and coordinates are slices, and the columns below views.
+    cols = _view_or_gather(np.concatenate([geometry.root_dof + np.arange(_ROOT_DOF_COUNT), geometry.joint_dof[legs]]))
+    unknown_count = _ROOT_DOF_COUNT + len(legs)
+    leg_qpos = _view_or_gather(geometry.joint_qpos[legs])
     other_qpos = geometry.joint_qpos[other]
     root_pos_qpos = slice(geometry.root_qpos, geometry.root_qpos + 3)
     root_quat_qpos = slice(geometry.root_qpos + 3, geometry.root_qpos + 7)
     limits = geometry.kinematics.joint_limits[legs]
     lower, upper = limits[:, 0] + config.limit_margin, limits[:, 1] - config.limit_margin
     zone = config.limit_zone * (limits[:, 1] - limits[:, 0])
+    zone_low, zone_high = lower + zone, upper - zone
 
     release = np.where(plan.planted, 0.0, plan.orientation_release)
     orientation_weight = (config.planted_orientation_weight ** (1.0 - release)
                           * config.released_orientation_weight ** release)  # [T, 2]
-    foot_rot = rot_rpy(plan.foot_rpy[..., 0], plan.foot_rpy[..., 1], plan.foot_rpy[..., 2])
-    root_rot = rot_rpy(plan.root_rpy[:, 0], plan.root_rpy[:, 1], plan.root_rpy[:, 2])
-
-    # Task rows: per foot position (3) and orientation (3), CoM xy, pelvis orientation, leg posture, leg limit
-    # zones, and the smoothing of every unknown.
+    foot_quat = _quat_wxyz(rot_rpy(plan.foot_rpy[..., 0], plan.foot_rpy[..., 1], plan.foot_rpy[..., 2]))
+    root_quat_target = _quat_wxyz(rot_rpy(plan.root_rpy[:, 0], plan.root_rpy[:, 1], plan.root_rpy[:, 2]))
+    leg_target = plan.joint_target[:, legs]
     com_axes = 2 if plan.com_z is None else 3
-    foot_rows, com_rows, root_rows, leg_rows, zone_rows, smooth_rows = _consecutive(
-        6 * foot_count, com_axes, 3, leg_count, leg_count, unknown_count)
     com_target = plan.com_xy if plan.com_z is None else np.concatenate([plan.com_xy, plan.com_z[:, None]], axis=-1)
-    row_count = smooth_rows.stop
-    foot_slices = [(slice(foot_rows.start + 6 * f, foot_rows.start + 6 * f + 3),
-                    slice(foot_rows.start + 6 * f + 3, foot_rows.start + 6 * f + 6)) for f in range(foot_count)]
-    jac = np.zeros((row_count, unknown_count))
+
+    # Rows of the task Jacobian: per foot position (3) and orientation (3), the CoM, the pelvis orientation. The
+    # leg posture, the limit zones and the smoothing each act on one unknown: they go straight onto the diagonal
+    # of the normal equations. Every buffer is allocated once, and the views of it that the loop writes too.
+    row_count = 6 * len(feet) + com_axes + 3
+    jac = np.zeros((row_count, model.nv))
     err = np.zeros(row_count)
     weight = np.zeros(row_count)
-    jac[leg_rows, _ROOT_DOF_COUNT:] = np.eye(leg_count)
-    jac[zone_rows, _ROOT_DOF_COUNT:] = np.eye(leg_count)
-    jac[smooth_rows] = np.eye(unknown_count)
-    weight[leg_rows] = config.leg_posture_weight
+    foot_position_rows = [slice(6 * f, 6 * f + 3) for f in range(len(feet))]
+    foot_orientation_rows = [slice(6 * f + 3, 6 * f + 6) for f in range(len(feet))]
+    com_rows = slice(6 * len(feet), 6 * len(feet) + com_axes)
+    root_rows = slice(com_rows.stop, row_count)
+    for rows in foot_position_rows:
+        weight[rows] = config.foot_position_weight
     weight[com_rows] = config.com_weight
     weight[root_rows] = config.root_orientation_weight
-    jacp = np.zeros((3, model.nv))
-    jacr = np.zeros((3, model.nv))
+    com_jac = np.zeros((3, model.nv))
+    weighted = np.zeros((unknown_count, row_count))
+    hessian = np.zeros((unknown_count, unknown_count))
+    hessian_diagonal = hessian.reshape(-1)[::unknown_count + 1]
+    gradient = np.zeros(unknown_count)
+    diagonal = np.full(unknown_count, config.damping)
+    diagonal[_ROOT_DOF_COUNT:] += config.leg_posture_weight
+    scratch = np.zeros(3)
     step = np.zeros(model.nv)
-    damping = config.damping * np.eye(unknown_count)
     velocity = np.zeros(model.nv)
     previous = np.zeros(model.nq)
     predicted = np.zeros(model.nq)
     to_prediction = np.zeros(model.nv)
+    foot_xpos = [data.xpos[body] for body in feet]
+    foot_xquat = [data.xquat[body] for body in feet]
+    pelvis_xquat = data.xquat[pelvis]
+    com_now = data.subtree_com[pelvis, :com_axes]
+    data_qpos = data.qpos
 
     frame_count = plan.frame_count
+    solved_count = frame_count if plan.kept is None else plan.kept[1]  # later frames cannot change earlier ones
     qpos = model.qpos0.copy()
     centre = plan.foot_pos[0, :, :2].mean(axis=0)
     qpos[root_pos_qpos] = (centre[0], centre[1], robot.DEFAULT_ROOT_HEIGHT)
@@ -165,11 +177,11 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
     qpos[root_quat_qpos] = (np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0))
     qpos[leg_qpos] = plan.joint_target[0, legs]
 
-    root_pos = np.empty((frame_count, 3))
-    root_quat = np.empty((frame_count, 4))
-    joint_pos = np.empty((frame_count, len(robot.JOINT_NAMES)))
-    max_step = np.empty(frame_count)
-    for t in range(frame_count):
+    root_pos = np.empty((solved_count, 3))
+    root_quat = np.empty((solved_count, 4))
+    joint_pos = np.empty((solved_count, len(robot.JOINT_NAMES)))
+    max_step = np.empty(solved_count)
+    for t in range(solved_count):
         if t >= 2:
             # Start from a constant-velocity prediction of this frame, the closest guess at hand.
             mujoco.mj_differentiatePos(model, velocity, 1.0, previous, qpos)
@@ -181,42 +193,46 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
         predicted[:] = previous
         if t >= 2:
             mujoco.mj_integratePos(model, predicted, velocity, config.smoothing_momentum)
-        weight[smooth_rows] = config.smoothing_weight if t >= 2 else 0.0
-        for f, (position, orientation) in enumerate(foot_slices):
-            weight[position] = config.foot_position_weight
-            weight[orientation] = orientation_weight[t, f]
+        smoothing = config.smoothing_weight if t >= 2 else 0.0
+        for f, rows in enumerate(foot_orientation_rows):
+            weight[rows] = orientation_weight[t, f]
+        frame_diagonal = diagonal + smoothing
+        foot_target, foot_quat_target = plan.foot_pos[t], foot_quat[t]
         iterations = config.first_iteration_count if t == 0 else config.iteration_count
         for _ in range(iterations):
-            data.qpos[:] = qpos
+            data_qpos[:] = qpos
             mujoco.mj_kinematics(model, data)
             mujoco.mj_comPos(model, data)
-            for f, (body, (position, orientation)) in enumerate(zip(geometry.foot_body_ids, foot_slices)):
-                mujoco.mj_jacBody(model, data, jacp, jacr, body)
-                jac[position] = jacp[:, cols]
-                jac[orientation] = jacr[:, cols]
-                err[position] = plan.foot_pos[t, f] - data.xpos[body]
-                err[orientation] = rotvec_between(foot_rot[t, f], data.xmat[body].reshape(3, 3))
-            mujoco.mj_jacSubtreeCom(model, data, jacp, geometry.pelvis_body_id)
-            jac[com_rows] = jacp[:com_axes, cols]
-            err[com_rows] = com_target[t] - data.subtree_com[geometry.pelvis_body_id, :com_axes]
-            mujoco.mj_jacBody(model, data, jacp, jacr, geometry.pelvis_body_id)
-            jac[root_rows] = jacr[:, cols]
-            err[root_rows] = rotvec_between(root_rot[t], data.xmat[geometry.pelvis_body_id].reshape(3, 3))
+            for f, body in enumerate(feet):
+                position, orientation = foot_position_rows[f], foot_orientation_rows[f]
+                mujoco.mj_jacBody(model, data, jac[position], jac[orientation], body)
+                np.subtract(foot_target[f], foot_xpos[f], out=err[position])
+                _orientation_error(err[orientation], foot_quat_target[f], foot_xquat[f], scratch)
+            mujoco.mj_jacSubtreeCom(model, data, com_jac, pelvis)
+            jac[com_rows] = com_jac[:com_axes]
+            np.subtract(com_target[t], com_now, out=err[com_rows])
+            mujoco.mj_jacBody(model, data, None, jac[root_rows], pelvis)
+            _orientation_error(err[root_rows], root_quat_target[t], pelvis_xquat, scratch)
             leg_q = qpos[leg_qpos]
-            err[leg_rows] = plan.joint_target[t, legs] - leg_q
-            into_low = np.maximum(lower + zone - leg_q, 0.0)
-            into_high = np.maximum(leg_q - (upper - zone), 0.0)
-            err[zone_rows] = into_low - into_high
-            weight[zone_rows] = np.where((into_low > 0.0) | (into_high > 0.0), config.limit_weight, 0.0)
+            into_zone = np.maximum(zone_low - leg_q, 0.0) - np.maximum(leg_q - zone_high, 0.0)
+            zoned = np.where(into_zone != 0.0, config.limit_weight, 0.0)
             mujoco.mj_differentiatePos(model, to_prediction, 1.0, qpos, predicted)
-            err[smooth_rows] = to_prediction[cols]
 
-            delta = _limited_step(jac, err, weight, damping, leg_q, lower, upper)
+            # The normal equations of the weighted least squares over every row.
+            task = jac[:, cols]
+            np.multiply(task.T, weight, out=weighted)
+            np.matmul(weighted, task, out=hessian)
+            hessian_diagonal += frame_diagonal
+            hessian_diagonal[_ROOT_DOF_COUNT:] += zoned
+            np.matmul(weighted, err, out=gradient)
+            gradient += smoothing * to_prediction[cols]
+            gradient[_ROOT_DOF_COUNT:] += config.leg_posture_weight * (leg_target[t] - leg_q) + zoned * into_zone
+
+            delta = _limited_step(hessian, gradient, leg_q, lower, upper)
             largest = float(np.abs(delta).max())
             if largest > config.max_step:
                 # A trust region: far from the solution (or against a limit) the linearisation overshoots.
                 delta *= config.max_step / largest
-            step[:] = 0.0
             step[cols] = delta
             mujoco.mj_integratePos(model, qpos, step, 1.0)
             if largest < config.step_tolerance:
@@ -230,30 +246,55 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
     return result if plan.kept is None else result.frames(*plan.kept)
 
 
-def _limited_step(jac: np.ndarray, err: np.ndarray, weight: np.ndarray, damping: np.ndarray, leg_q: np.ndarray,
-                  lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Weighted damped least-squares step over [6 root dofs, leg joints], leg joints kept inside [lower, upper].
+def _quat_wxyz(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z), MuJoCo's order, of rotation matrices, shape [..., 3, 3] -> [..., 4]."""
+    from scipy.spatial.transform import Rotation
 
-    ``damping`` is the diagonal matrix added to the normal equations. A leg joint whose step would leave its
-    bounds is fixed exactly on the bound and the others are solved again.
+    xyzw = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).as_quat()
+    return np.ascontiguousarray(xyzw[:, [3, 0, 1, 2]].reshape(*rotation.shape[:-2], 4))
+
+
+def _orientation_error(out: np.ndarray, target: np.ndarray, current: np.ndarray, scratch: np.ndarray) -> None:
+    """Write into ``out`` the world-frame rotation vector [rad], shape [3], that turns the (w, x, y, z) quaternion
+    ``current`` into ``target`` (MuJoCo's difference is in ``current``'s frame: rotate it into the world)."""
+    import mujoco
+
+    mujoco.mju_subQuat(scratch, target, current)
+    mujoco.mju_rotVecQuat(out, scratch, current)
+
+
+def _solve(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+    """``hessian⁻¹ · gradient`` of a symmetric positive definite system (LAPACK's Cholesky solve: NumPy's general
+    solver costs several times as much on these 18 × 18 systems, mostly in its Python wrapper)."""
+    from scipy.linalg import lapack
+
+    _, solution, info = lapack.dposv(hessian, gradient)
+    return solution if info == 0 else np.linalg.solve(hessian, gradient)
+
+
+def _limited_step(hessian: np.ndarray, gradient: np.ndarray, leg_q: np.ndarray, lower: np.ndarray,
+                  upper: np.ndarray) -> np.ndarray:
+    """Damped least-squares step over [6 root dofs, leg joints] from its normal equations, leg joints kept inside
+    [lower, upper].
+
+    A leg joint whose step would leave its bounds is fixed exactly on the bound and the others are solved again.
     """
-    jw = jac.T * weight
-    hessian = jw @ jac + damping
-    gradient = jw @ err
-    delta = np.linalg.solve(hessian, gradient)
+    delta = _solve(hessian, gradient)
     new_q = leg_q + delta[_ROOT_DOF_COUNT:]
-    outside = (new_q < lower) | (new_q > upper)
+    below, above = new_q < lower, new_q > upper
+    outside = below | above
     if not outside.any():
         return delta
-    free = np.ones(jac.shape[1], dtype=bool)
+    free = np.ones(len(gradient), dtype=bool)
+    free_legs, delta_legs = free[_ROOT_DOF_COUNT:], delta[_ROOT_DOF_COUNT:]  # views
     for _ in range(len(leg_q)):
-        index = np.flatnonzero(outside) + _ROOT_DOF_COUNT
-        delta[index] = np.clip(new_q[outside], lower[outside], upper[outside]) - leg_q[outside]
-        free[index] = False
-        rhs = gradient[free] - hessian[np.ix_(free, ~free)] @ delta[~free]
-        delta[free] = np.linalg.solve(hessian[np.ix_(free, free)], rhs)
-        new_q = leg_q + delta[_ROOT_DOF_COUNT:]
-        outside = free[_ROOT_DOF_COUNT:] & ((new_q < lower) | (new_q > upper))
+        free_legs &= ~outside
+        delta_legs[outside] = np.where(below, lower, upper)[outside] - leg_q[outside]
+        rows = hessian[free]
+        delta[free] = _solve(rows[:, free], gradient[free] - rows[:, ~free] @ delta[~free])
+        new_q = leg_q + delta_legs
+        below, above = new_q < lower, new_q > upper
+        outside = free_legs & (below | above)
         if not outside.any():
             break
     return delta

@@ -6,11 +6,9 @@ clips start and end at rest.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ["bump", "envelope", "minimum_jerk", "plateau", "rot_rpy", "rotvec_between", "rotz"]
+__all__ = ["bump", "envelope", "minimum_jerk", "plateau", "rot_rpy", "rotz"]
 
 
 def minimum_jerk(x: np.ndarray | float) -> np.ndarray:
@@ -56,16 +54,3 @@ def rot_rpy(roll: np.ndarray | float, pitch: np.ndarray | float, yaw: np.ndarray
         np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
         np.stack([-sp, cp * sr, cp * cr], axis=-1),
     ], axis=-2)
-
-
-def rotvec_between(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """World-frame rotation vector [rad], shape [3], that turns rotation matrix ``current`` into ``target``."""
-    # Scalar arithmetic: this runs several times per IK iteration on 3x3 matrices, where NumPy's per-call
-    # overhead dominates.
-    e00, e01, e02, e10, e11, e12, e20, e21, e22 = (target @ current.T).ravel().tolist()
-    vx, vy, vz = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
-    s = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if s < 1e-12:
-        return np.array([vx, vy, vz])
-    k = math.atan2(s, 0.5 * (e00 + e11 + e22 - 1.0)) / s
-    return np.array([k * vx, k * vy, k * vz])
