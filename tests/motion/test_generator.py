@@ -234,6 +234,49 @@ def test_support_margin():
     assert support_margin(np.array([2.0, 2.0]), square) == pytest.approx(-np.sqrt(2.0))
 
 
+def test_vectorised_support_margins_equal_the_scalar_ones():
+    """The gates' per-frame support polygons (one sole's outline, or the hull of both, reused across frames while
+    it still encloses the corners) give the margins of :func:`support_margin` on the corners themselves."""
+    from unitracker.motion.generator.gates import _outline, _polygon_margins, _support_polygons
+    from unitracker.motion.generator.profiles import rot_rpy
+
+    geometry = robot_geometry()
+    rng = np.random.default_rng(0)
+    frame_count = 60
+    # Feet that turn, pitch (heel and toe rockers) and move apart, a few frames at a time.
+    yaw = np.repeat(rng.uniform(-0.4, 0.4, (frame_count // 6, 2)), 6, axis=0)
+    pitch = rng.uniform(-0.3, 0.3, (frame_count, 2)) * (rng.random((frame_count, 1)) < 0.5)
+    origin = np.repeat(rng.uniform(-0.2, 0.2, (frame_count // 6, 2, 2)), 6, axis=0) + [[0.0, 0.12], [0.0, -0.12]]
+    rotation = rot_rpy(np.zeros_like(pitch), pitch, yaw)  # [T, 2, 3, 3]
+    sole_xy = origin[:, :, None] + np.einsum("tfij,fpj->tfpi", rotation, geometry.sole_points_b)[..., :2]
+    contact = rng.random((frame_count, 2)) < 0.7
+    contact[~contact.any(axis=1), 0] = True
+    points = rng.uniform(-0.3, 0.3, (frame_count, 2))
+    points[::3] = sole_xy[::3, 0, 0]  # some on a corner
+
+    outline = [_outline(geometry.sole_points_b[f]) for f in range(2)]
+    margins = _polygon_margins(points, _support_polygons(sole_xy, contact, outline))
+    expected = [support_margin(points[t], np.concatenate([sole_xy[t, f, outline[f]] for f in range(2)
+                                                          if contact[t, f]])) for t in range(frame_count)]
+    np.testing.assert_allclose(margins, expected, rtol=0.0, atol=1e-10)
+    assert (margins > 0).any() and (margins < 0).any()
+
+
+def test_ik_orientation_error_is_the_world_rotation_from_current_to_target():
+    from scipy.spatial.transform import Rotation
+
+    from unitracker.motion.generator.ik import _orientation_error
+
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        target, current = Rotation.random(random_state=rng), Rotation.random(random_state=rng)
+        error = np.zeros(3)
+        _orientation_error(error, target.as_quat(scalar_first=True), current.as_quat(scalar_first=True), np.zeros(3))
+        turned = Rotation.from_rotvec(error) * current
+        assert (turned.inv() * target).magnitude() < 1e-9
+        assert np.linalg.norm(error) <= np.pi + 1e-12
+
+
 def test_cache_round_trip_gives_identical_arrays(tmp_path, monkeypatch):
     """Cached clips equal fresh ones; a cached clip is not regenerated; a corrupt cache file is replaced."""
     monkeypatch.setenv("UNITRACKER_CACHE", str(tmp_path))

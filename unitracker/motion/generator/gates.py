@@ -184,10 +184,85 @@ def support_margin(point: np.ndarray, support_points: np.ndarray) -> float:
 
 
 def _outline(points_b: np.ndarray) -> list[int]:
-    """Indices of the sole points, shape [P, 3] in the foot frame, on the outline of their ground projection."""
+    """Indices of the sole points, shape [P, 3] in the foot frame, on the outline of their ground projection, in
+    counter-clockwise order."""
     xy = [tuple(q) for q in points_b[:, :2].tolist()]
-    hull = set(convex_hull(xy))
-    return [i for i, q in enumerate(xy) if q in hull]
+    return [xy.index(q) for q in convex_hull(xy)]
+
+
+def _polygon_margins(points: np.ndarray, polygons: np.ndarray) -> np.ndarray:
+    """Signed distances [m], shape [n], of ground points [n, 2] inside convex polygons [n, V, 2] (vertices
+    counter-clockwise; a repeated vertex is an edge of length 0, which is skipped), as :func:`support_margin`."""
+    start = polygons
+    edge = np.roll(polygons, -1, axis=1) - start  # [n, V, 2]
+    to_point = points[:, None, :] - start
+    length = np.hypot(edge[..., 0], edge[..., 1])
+    real = length > 0.0
+    cross = edge[..., 0] * to_point[..., 1] - edge[..., 1] * to_point[..., 0]
+    inside = np.where(real, cross / np.where(real, length, 1.0), np.inf).min(axis=1)
+    outside = ~(inside >= 0.0)
+    if not outside.any():
+        return inside
+    # Outside: the distance to the nearest edge, as a segment.
+    e, d = edge[outside], to_point[outside]
+    along = np.clip((d * e).sum(axis=-1) / np.maximum((e * e).sum(axis=-1), 1e-18), 0.0, 1.0)
+    gap = np.hypot(d[..., 0] - along * e[..., 0], d[..., 1] - along * e[..., 1])
+    out = inside.copy()
+    out[outside] = -gap.min(axis=1)
+    return out
+
+
+_HULL_TOLERANCE = 1e-12
+"""How far [m²] (edge length times distance) a point may lie outside an edge of a support polygon found for another
+frame for that polygon still to count as its convex hull (1e-11 m outside an edge of 0.1 m)."""
+
+
+def _encloses(points: np.ndarray, cycle: np.ndarray) -> np.ndarray:
+    """Whether the polygon through ``points[:, cycle]`` has every one of ``points`` [n, K, 2] on the left of every
+    edge (so it is their convex hull, counter-clockwise), per frame, shape [n]."""
+    start = points[:, cycle]
+    edge = np.roll(start, -1, axis=1) - start  # [n, E, 2]
+    to_point = points[:, None, :, :] - start[:, :, None, :]  # [n, E, K, 2]
+    cross = edge[..., None, 0] * to_point[..., 1] - edge[..., None, 1] * to_point[..., 0]
+    return (cross >= -_HULL_TOLERANCE).all(axis=(1, 2))
+
+
+def _support_polygons(sole_xy: np.ndarray, contact: np.ndarray, outline: list[list[int]]) -> np.ndarray:
+    """Support polygons [n, V, 2] of frames with a foot in contact, counter-clockwise, the last vertex repeated up
+    to a common count.
+
+    With one foot down it is that sole's outline, in the foot frame's order (a flat sole projects onto the ground
+    without turning over). With both, it is the convex hull of the two outlines; the hull's vertices, as indices
+    of the corners, are found once and kept for every frame they still enclose (the feet barely move in double
+    support), so the hull is computed afresh only a few times per clip.
+
+    Args:
+        sole_xy: Sole points on the ground [m], shape [n, 2 feet, P, 2].
+        contact: Feet in contact, shape [n, 2], at least one per frame.
+        outline: :func:`_outline` of each foot.
+    """
+    single = contact[:, 0] != contact[:, 1]
+    both = np.flatnonzero(~single)
+    corners = np.concatenate([sole_xy[both, 0][:, outline[0]], sole_xy[both, 1][:, outline[1]]], axis=1)
+    cycles: list[np.ndarray] = [np.empty(0, dtype=int)] * len(both)
+    pending = np.arange(len(both))
+    while len(pending):
+        points = [tuple(q) for q in corners[pending[0]].tolist()]
+        cycle = np.array([points.index(q) for q in convex_hull(points)])
+        fits = _encloses(corners[pending], cycle)
+        fits[0] = True
+        for k in pending[fits]:
+            cycles[k] = cycle
+        pending = pending[~fits]
+    vertex_count = max([len(outline[0]), len(outline[1])] + [len(c) for c in cycles])
+    polygons = np.empty((len(contact), vertex_count, 2))
+    for f in range(2):
+        mine = single & contact[:, f]
+        padded = outline[f] + [outline[f][-1]] * (vertex_count - len(outline[f]))
+        polygons[mine] = sole_xy[mine, f][:, padded]
+    for k, t in enumerate(both):
+        polygons[t] = corners[k, np.concatenate([cycles[k], np.full(vertex_count - len(cycles[k]), cycles[k][-1])])]
+    return polygons
 
 
 def _lowest_geom_points(model, geoms: np.ndarray, geom_xpos: np.ndarray, geom_xmat: np.ndarray) -> np.ndarray:
@@ -253,12 +328,12 @@ def gate_report(clip: MotionClip, *, limits: GateLimits = GateLimits(),
                                                                                                      np.nan)
     margins = np.full(frame_count, -np.inf)
     zmp_margins = np.full(frame_count, np.inf)
-    for t in range(frame_count):
-        if contact[t].any():
-            corners = np.concatenate([sole_w[t, f, outline[f], :2] for f in range(2) if contact[t, f]])
-            margins[t] = support_margin(com[t, :2], corners)
-            if 0 < t < frame_count - 1 and np.isfinite(zmp_xy[t]).all():
-                zmp_margins[t] = support_margin(zmp_xy[t], corners)
+    supported = np.flatnonzero(contact.any(axis=1))
+    if len(supported):
+        polygons = _support_polygons(sole_w[supported, ..., :2], contact[supported], outline)
+        margins[supported] = _polygon_margins(com[supported, :2], polygons)
+        interior = (supported > 0) & (supported < frame_count - 1) & np.isfinite(zmp_xy[supported]).all(axis=1)
+        zmp_margins[supported[interior]] = _polygon_margins(zmp_xy[supported[interior]], polygons[interior])
     flight = ~contact.any(axis=1)
     flight[[0, -1]] = False
     flight_error = 0.0
