@@ -314,9 +314,13 @@ def test_cache_round_trip_gives_identical_arrays(tmp_path, monkeypatch):
 
 
 def test_worker_processes_give_identical_clips():
-    """Clips generated in spawned worker processes equal those generated here."""
-    families = ("idle_sway", "steps")
-    here = generate_default_clips(seed_count=1, families=families, cache=False)
-    there = generate_default_clips(seed_count=1, families=families, cache=False, workers=2)
+    """Clips generated in spawned worker processes equal those generated here, in the order asked for, although
+    the pool takes the dynamic families first."""
+    from unitracker.motion.generator import generate_clips
+
+    keys = [("idle_sway", 0), ("steps", 0), ("hop", 0), ("idle_sway", 1)]
+    here = generate_clips(keys, cache=False)
+    there = generate_clips(keys, cache=False, workers=2)
+    assert [c.name for c in there] == [clip_name(*key) for key in keys]
     for a, b in zip(here, there):
         _assert_same_arrays(a, b)

@@ -75,26 +75,22 @@ def evaluation_group_of_clip(name: str) -> str:
 def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, ...] | None = None, workers: int = 1,
                  cache: bool = True) -> list[MotionClip]:
     """The corpus's procedural clips, quasi-static families first, then locomotion, then whole-body (see
-    :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``). The few seeds that
-    no attempt makes pass the gates are left out (the same ones every time).
+    :func:`~unitracker.motion.generator.generate_clips` for ``workers`` and ``cache``: one pool of processes makes
+    them all). The few seeds that no attempt makes pass the gates are left out (the same ones every time).
 
     Args:
         families: Only these families (default: all of the corpus's).
     """
-    from unitracker.motion.generator import generate_default_clips
+    from unitracker.motion.generator import generate_clips
 
     parts = ((FAMILIES, config.static_seed_count), (LOCOMOTION_FAMILIES, config.locomotion_seed_count),
              (WHOLE_BODY_FAMILIES, config.whole_body_seed_count))
     unknown = set(families or ()) - set(ALL_FAMILIES)
     if unknown:
         raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(ALL_FAMILIES)}")
-    clips: list[MotionClip] = []
-    for names, seed_count in parts:
-        chosen = tuple(f for f in names if families is None or f in families)
-        if chosen:
-            clips += generate_default_clips(seed_count=seed_count, families=chosen, cache=cache, workers=workers,
-                                            skip_failures=True)
-    return clips
+    keys = [(family, seed) for names, seed_count in parts for family in names
+            if families is None or family in families for seed in range(seed_count)]
+    return generate_clips(keys, cache=cache, workers=workers, skip_failures=True)
 
 
 REAL_WARP_FACTORS: tuple[float, ...] = (0.8, 0.9, 1.1, 1.25)

@@ -26,6 +26,7 @@ from unitracker.motion.generator.generate import (
     clip_name,
     generate_clip,
     generate_clip_and_report,
+    generate_clips,
     generate_default_clips,
     source_digest,
 )
@@ -45,6 +46,7 @@ __all__ = [
     "gate_report",
     "generate_clip",
     "generate_clip_and_report",
+    "generate_clips",
     "generate_default_clips",
     "source_digest",
 ]

@@ -19,7 +19,8 @@ from unitracker.motion.generator.geometry import robot_geometry
 from unitracker.motion.generator.ik import IKConfig, IKResult, solve_plan
 
 __all__ = ["GENERATOR_VERSION", "LICENCE", "GateFailure", "GeneratorConfig", "cache_root", "clip_name",
-           "generate_clip", "generate_clip_and_report", "generate_default_clips", "source_digest"]
+           "generate_clip", "generate_clip_and_report", "generate_clips", "generate_default_clips",
+           "source_digest"]
 
 GENERATOR_VERSION = "2"
 """Version of the generator's output. Bump it whenever a change alters any generated array: it keys the cache
@@ -196,15 +197,30 @@ def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | Gat
 
 def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | None = None, cache: bool = True,
                            workers: int = 1, skip_failures: bool = False) -> list[MotionClip]:
-    """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family.
+    """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family (see
+    :func:`generate_clips` for the other arguments).
 
     Args:
         seed_count: Seeds per family.
         families: Families to generate (default: all of :data:`FAMILIES`).
+    """
+    families = FAMILIES if families is None else tuple(families)
+    return generate_clips([(family, seed) for family in families for seed in range(seed_count)], cache=cache,
+                          workers=workers, skip_failures=skip_failures)
+
+
+def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: int = 1,
+                   skip_failures: bool = False) -> list[MotionClip]:
+    """The clips of ``keys``, ``(family, seed)`` pairs, in that order.
+
+    Args:
+        keys: The clips to generate.
         cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way).
         workers: Processes generating the clips not in the cache (1 = in this process). They are started with
             ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1 needs the usual
-            ``if __name__ == "__main__":`` guard.
+            ``if __name__ == "__main__":`` guard. They take the clips of the dynamic families first, longest
+            families first (a dynamic clip costs several quasi-static ones), one clip at a time, so that the last
+            clips to finish are short ones; the clips do not depend on which process makes them.
         skip_failures: Leave out the (family, seed) pairs that no attempt makes pass the gates, instead of raising.
             Deterministic: the same pairs are left out every time.
 
@@ -212,22 +228,21 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
         KeyError: if a family is unknown.
         GateFailure: if a clip cannot meet the gates (never for the shipped families and seeds).
     """
-    families = FAMILIES if families is None else tuple(families)
-    for family in families:
+    keys = [(family, int(seed)) for family, seed in keys]
+    for family in dict.fromkeys(family for family, _ in keys):
         family_spec(family)
-    keys = [(family, seed) for family in families for seed in range(seed_count)]
     fps = GeneratorConfig().fps
     clips: dict[tuple[str, int], MotionClip] = {}
     if cache:
         for key in keys:
             if (clip := _load_cached(*key, fps)) is not None:
                 clips[key] = clip
-    missing = [key for key in keys if key not in clips]
-    failed: list[GateFailure] = []
+    missing = [key for key in dict.fromkeys(keys) if key not in clips]
+    failed: dict[tuple[str, int], GateFailure] = {}
 
     def keep(key: tuple[str, int], result: tuple[MotionClip, IKResult] | GateFailure) -> None:
         if isinstance(result, GateFailure):
-            failed.append(result)
+            failed[key] = result
             return
         clips[key] = result[0]
         if cache:  # as each arrives, so that an interrupted build keeps what it made
@@ -235,14 +250,23 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
 
     if workers > 1 and len(missing) > 1:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
+        order = sorted(missing, key=_expected_cost, reverse=True)  # stable: family, then seed order within a cost
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for key, result in zip(missing, pool.map(_generate_default, missing, chunksize=2)):
-                keep(key, result)
+            futures = {pool.submit(_generate_default, key): key for key in order}
+            for future in as_completed(futures):
+                keep(futures[future], future.result())
     else:
         for key in missing:
             keep(key, _generate_default(key))
     if failed and not skip_failures:
-        raise failed[0]
+        raise next(failed[key] for key in keys if key in failed)
     return [clips[key] for key in keys if key in clips]
+
+
+def _expected_cost(key: tuple[str, int]) -> tuple[bool, float]:
+    """Sort key of a clip's generation time: dynamic families before quasi-static ones, then by the longest clip
+    the family draws."""
+    family = family_spec(key[0])
+    return family.dynamic, family.max_duration
