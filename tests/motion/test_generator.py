@@ -204,6 +204,33 @@ def test_generator_refuses_clips_that_fail_a_gate():
         generate_clip("squat", 0, config=GeneratorConfig(gates=GateLimits(min_com_margin=0.5), attempt_count=2))
 
 
+def test_joint_gates_frame_by_frame_agree_with_the_gate_report(samples):
+    """The joint gates the IK checks on each new frame find a violation as soon as its frames exist, and none in a
+    clip that passes; an attempt stopped by them is reported as such."""
+    from unitracker.motion.generator.gates import JointGates
+
+    limits = GateLimits()
+    gates = JointGates.of(limits, 50.0, robot_geometry())
+    clip = samples[("kick", 0)][0]
+    assert all(gates.violation(clip.joint_pos[:k + 1]) is None for k in range(clip.frame_count))
+    knee = robot.JOINT_NAMES.index("left_knee_joint")
+    # A step of the knee (accelerations), a knee moved at the first frame only (its one-sided speed), a knee
+    # beyond its limit.
+    for frame, frames, jump, expected in ((40, slice(40, None), 0.2, "joint acceleration"),
+                                          (0, slice(0, 1), 0.5, "joint speed"),
+                                          (70, slice(70, None), 5.0, "joint limit margin")):
+        joint_pos = clip.joint_pos.copy()
+        joint_pos[frames, knee] += jump
+        bad = clip_from_joints(clip.name, clip.fps, clip.root_pos_w, clip.root_quat_w, joint_pos, source=clip.source,
+                               licence=clip.licence, kinematics=robot_geometry().kinematics)
+        first = next(k for k in range(bad.frame_count) if gates.violation(joint_pos[:k + 1]) is not None)
+        assert first <= frame + 1 and expected in gates.violation(joint_pos[:first + 1])
+        assert any(v.startswith(expected) for v in gate_report(bad, limits=limits).violations(limits))
+    with pytest.raises(GateFailure, match="where the IK stopped"):
+        generate_clip("kick", 0, config=GeneratorConfig(gates=GateLimits(max_joint_acceleration=1.0),
+                                                        attempt_count=1))
+
+
 def test_gates_detect_penetration_slip_and_self_collision(samples):
     """The gate report catches a sunk root, a sliding stance foot and an arm driven into the torso."""
     clip = samples[("idle_sway", 0)][0]

@@ -25,7 +25,7 @@ from unitracker.motion.clip import MotionClip
 from unitracker.motion.generator.geometry import RobotGeometry, robot_geometry
 from unitracker.motion.generator.lipm import GRAVITY, second_difference, zmp
 
-__all__ = ["DYNAMIC_LIMITS", "GateLimits", "GateReport", "convex_hull", "gate_report", "support_margin"]
+__all__ = ["DYNAMIC_LIMITS", "GateLimits", "GateReport", "JointGates", "convex_hull", "gate_report", "support_margin"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,50 @@ class GateReport:
             out.append(f"self-collision in {self.self_collision_frame_count} frames: "
                        f"{', '.join(self.self_collision_pairs)}")
         return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class JointGates:
+    """The gates that depend on a clip's joint positions alone (limit margins, speeds, accelerations), measured on
+    each new frame while the IK solves the clip, so that an attempt that fails one stops at that frame instead of
+    being solved to its end. :func:`gate_report` measures the same quantities with the same arithmetic on the same
+    arrays, so a clip stopped here would fail its gates."""
+
+    limits: GateLimits
+    """The thresholds."""
+    fps: float
+    """Frame rate of the clip [Hz]."""
+    joint_limits: np.ndarray
+    """Joint limits [rad], shape [29, 2] (lower, upper)."""
+    speed_limit: np.ndarray
+    """Velocity limit of each joint's motor [rad/s], shape [29]."""
+
+    @classmethod
+    def of(cls, limits: GateLimits, fps: float, geometry: RobotGeometry) -> JointGates:
+        """The joint gates of ``limits`` on the G1 of ``geometry``."""
+        return cls(limits=limits, fps=fps, joint_limits=geometry.kinematics.joint_limits,
+                   speed_limit=np.array([robot.joint_motor(n).velocity_limit for n in robot.JOINT_NAMES]))
+
+    def violation(self, joint_pos: np.ndarray) -> str | None:
+        """The gate that the newest frame of ``joint_pos`` [k + 1, 29] (a clip's first frames) fails, or ``None``:
+        its limit margin, the acceleration at it and the speed of the frame before it (central differences, or
+        one-sided at the first frame, as :func:`~unitracker.motion.clip.finite_difference_velocities`)."""
+        limits, newest = self.limits, joint_pos[-1]
+        margin = float(np.minimum(newest - self.joint_limits[:, 0], self.joint_limits[:, 1] - newest).min())
+        if margin < limits.min_joint_limit_margin:
+            return f"joint limit margin {margin:.3f} rad < {limits.min_joint_limit_margin} rad"
+        if len(joint_pos) < 2:
+            return None
+        window = joint_pos[-3:]
+        speed = np.gradient(window, 1.0 / self.fps, axis=0)[0 if len(window) == 2 else 1]
+        ratio = float((np.abs(speed) / self.speed_limit).max())
+        if ratio > limits.max_joint_speed_ratio:
+            return f"joint speed {ratio:.2f} x limit > {limits.max_joint_speed_ratio}"
+        if len(window) == 3:
+            acceleration = float(np.abs(np.diff(window, n=2, axis=0)).max() * self.fps**2)
+            if acceleration > limits.max_joint_acceleration:
+                return f"joint acceleration {acceleration:.0f} rad/s² > {limits.max_joint_acceleration}"
+        return None
 
 
 def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:

@@ -14,7 +14,7 @@ import numpy as np
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.fk import clip_from_joints
 from unitracker.motion.generator.families import FAMILIES, build_plan, family_spec
-from unitracker.motion.generator.gates import DYNAMIC_LIMITS, GateLimits, GateReport, gate_report
+from unitracker.motion.generator.gates import DYNAMIC_LIMITS, GateLimits, GateReport, JointGates, gate_report
 from unitracker.motion.generator.geometry import robot_geometry
 from unitracker.motion.generator.ik import IKConfig, IKResult, solve_plan
 
@@ -87,10 +87,23 @@ def _generate(family: str, seed: int, config: GeneratorConfig) -> tuple[MotionCl
     gates, ik = (config.dynamic_gates, config.dynamic_ik) if dynamic else (config.gates, config.ik)
     geometry = robot_geometry()
     failures: list[tuple[str, ...]] = []
+    joint_gates = JointGates.of(gates, config.fps, geometry)
     for attempt in range(config.attempt_count):
         scale = config.amplitude_scale * config.shrink**attempt
         plan = build_plan(family, _rng(family, seed, attempt), scale, geometry, config.fps)
-        solved = solve_plan(plan, geometry, ik)
+        stopped: list[str] = []
+
+        def stop(joint_pos: np.ndarray) -> bool:
+            """Stop the IK at the first frame that fails a joint gate (the clip would fail it)."""
+            violation = joint_gates.violation(joint_pos)
+            if violation is not None:
+                stopped.append(f"{violation} at frame {len(joint_pos) - 1}, where the IK stopped")
+            return violation is not None
+
+        solved = solve_plan(plan, geometry, ik, stop=stop)
+        if solved is None:
+            failures.append(tuple(stopped))
+            continue
         clip = _clip(family, seed, config.fps, solved.root_pos, solved.root_quat_xyzw, solved.joint_pos)
         report = gate_report(clip, limits=gates, geometry=geometry)
         violations = report.violations(gates)

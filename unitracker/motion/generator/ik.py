@@ -18,6 +18,7 @@ smooth as the plan.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,9 +105,16 @@ def _view_or_gather(indices: np.ndarray) -> slice | np.ndarray:
     return indices
 
 
-def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig()) -> IKResult:
+def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(), *,
+               stop: Callable[[np.ndarray], bool] | None = None) -> IKResult | None:
     """Pelvis pose and joint positions of every frame of ``plan`` (of its :attr:`~Plan.kept` frames, if it names
-    them)."""
+    them).
+
+    Args:
+        stop: Called after each kept frame with the joint positions [rad] of the kept frames so far, shape
+            [k + 1, 29]; when it returns true the IK stops and returns ``None`` (an attempt that already fails a
+            gate).
+    """
     import mujoco
 
     model, data = geometry.kinematics.model, geometry.kinematics.data
@@ -169,7 +177,8 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
     data_qpos = data.qpos
 
     frame_count = plan.frame_count
-    solved_count = frame_count if plan.kept is None else plan.kept[1]  # later frames cannot change earlier ones
+    # The IK is causal: frames after the kept ones cannot change them, so they are not solved.
+    kept_start, solved_count = (0, frame_count) if plan.kept is None else plan.kept
     qpos = model.qpos0.copy()
     centre = plan.foot_pos[0, :, :2].mean(axis=0)
     qpos[root_pos_qpos] = (centre[0], centre[1], robot.DEFAULT_ROOT_HEIGHT)
@@ -242,6 +251,8 @@ def solve_plan(plan: Plan, geometry: RobotGeometry, config: IKConfig = IKConfig(
         w, x, y, z = qpos[root_quat_qpos]  # MuJoCo's order
         root_quat[t] = (x, y, z, w)
         joint_pos[t] = qpos[geometry.joint_qpos]
+        if stop is not None and t >= kept_start and stop(joint_pos[kept_start:t + 1]):
+            return None
     result = IKResult(root_pos=root_pos, root_quat_xyzw=root_quat, joint_pos=joint_pos, max_step=max_step)
     return result if plan.kept is None else result.frames(*plan.kept)
 
