@@ -305,16 +305,17 @@ def test_ik_orientation_error_is_the_world_rotation_from_current_to_target():
 
 
 def test_cache_round_trip_gives_identical_arrays(tmp_path, monkeypatch):
-    """Cached clips equal fresh ones; a cached clip is not regenerated; a corrupt cache file is replaced."""
+    """Cached clips equal fresh ones (the worker processes write them); a cached clip is not regenerated; a corrupt
+    cache file is replaced."""
     monkeypatch.setenv("UNITRACKER_CACHE", str(tmp_path))
     families = ("squat", "march")
     fresh = generate_default_clips(seed_count=1, families=families, cache=False)
-    written = generate_default_clips(seed_count=1, families=families)
+    written = generate_default_clips(seed_count=1, families=families, workers=2)
     path = cache_root() / "squat" / "000.npz"
     assert path.is_file() and cache_root().name == GENERATOR_VERSION
     assert not list(cache_root().rglob("*.tmp"))
 
-    def no_generation(key):
+    def no_generation(key, cache):
         raise AssertionError(f"regenerated {key} instead of reading the cache")
 
     with monkeypatch.context() as m:

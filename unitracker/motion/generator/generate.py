@@ -198,14 +198,18 @@ def _store(family: str, seed: int, fps: float, solved: IKResult) -> None:
         root_pos=solved.root_pos, root_quat_xyzw=solved.root_quat_xyzw, joint_pos=solved.joint_pos))
 
 
-def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | GateFailure:
-    """The clip of ``key`` and its IK solution, or the failure if no attempt meets the gates (returned rather than
-    raised, so that a parallel build keeps the other clips)."""
+def _generate_default(key: tuple[str, int], cache: bool) -> MotionClip | GateFailure:
+    """The clip of ``key``, written to the cache if ``cache``, or the failure if no attempt meets the gates
+    (returned rather than raised, so that a parallel build keeps the other clips). Each worker process writes its
+    own clips' cache files: written by the parent, one after another, their flushes to disk would be a serial part
+    of a parallel build."""
     try:
         clip, _, _, solved = _generate(*key, GeneratorConfig())
     except GateFailure as failure:
         return failure
-    return clip, solved
+    if cache:
+        _store(*key, clip.fps, solved)
+    return clip
 
 
 def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | None = None, cache: bool = True,
@@ -228,7 +232,8 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
 
     Args:
         keys: The clips to generate.
-        cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way).
+        cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way),
+            each as soon as it is made, so that an interrupted build keeps what it made.
         workers: Processes generating the clips not in the cache (1 = in this process). They are started with
             ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1 needs the usual
             ``if __name__ == "__main__":`` guard. They take the clips of the dynamic families first, longest
@@ -253,13 +258,11 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
     missing = [key for key in dict.fromkeys(keys) if key not in clips]
     failed: dict[tuple[str, int], GateFailure] = {}
 
-    def keep(key: tuple[str, int], result: tuple[MotionClip, IKResult] | GateFailure) -> None:
+    def keep(key: tuple[str, int], result: MotionClip | GateFailure) -> None:
         if isinstance(result, GateFailure):
             failed[key] = result
-            return
-        clips[key] = result[0]
-        if cache:  # as each arrives, so that an interrupted build keeps what it made
-            _store(*key, fps, result[1])
+        else:
+            clips[key] = result
 
     if workers > 1 and len(missing) > 1:
         import multiprocessing
@@ -267,12 +270,12 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
 
         order = sorted(missing, key=_expected_cost, reverse=True)  # stable: family, then seed order within a cost
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_generate_default, key): key for key in order}
+            futures = {pool.submit(_generate_default, key, cache): key for key in order}
             for future in as_completed(futures):
                 keep(futures[future], future.result())
     else:
         for key in missing:
-            keep(key, _generate_default(key))
+            keep(key, _generate_default(key, cache))
     if failed and not skip_failures:
         raise next(failed[key] for key in keys if key in failed)
     return [clips[key] for key in keys if key in clips]
