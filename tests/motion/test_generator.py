@@ -211,8 +211,14 @@ def test_joint_gates_frame_by_frame_agree_with_the_gate_report(samples):
 
     limits = GateLimits()
     gates = JointGates.of(limits, 50.0, robot_geometry())
-    clip = samples[("kick", 0)][0]
+    clip, report, _ = samples[("kick", 0)]
     assert all(gates.violation(clip.joint_pos[:k + 1]) is None for k in range(clip.frame_count))
+    # The speeds of every frame but the last (which the IK has no next frame for) and every acceleration, exactly.
+    measured = np.array([gates.measure(clip.joint_pos[:k + 1]) for k in range(clip.frame_count)])
+    assert measured[:, 0].min() == report.min_joint_limit_margin
+    assert measured[:, 2].max() == report.max_joint_acceleration
+    speed_ratio = np.abs(clip.joint_vel) / gates.speed_limit
+    assert measured[:, 1].max() == speed_ratio[:-1].max()
     knee = robot.JOINT_NAMES.index("left_knee_joint")
     # A step of the knee (accelerations), a knee moved at the first frame only (its one-sided speed), a knee
     # beyond its limit.

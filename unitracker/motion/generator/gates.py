@@ -160,25 +160,37 @@ class JointGates:
         return cls(limits=limits, fps=fps, joint_limits=geometry.kinematics.joint_limits,
                    speed_limit=np.array([robot.joint_motor(n).velocity_limit for n in robot.JOINT_NAMES]))
 
-    def violation(self, joint_pos: np.ndarray) -> str | None:
-        """The gate that the newest frame of ``joint_pos`` [k + 1, 29] (a clip's first frames) fails, or ``None``:
-        its limit margin, the acceleration at it and the speed of the frame before it (central differences, or
-        one-sided at the first frame, as :func:`~unitracker.motion.clip.finite_difference_velocities`)."""
-        limits, newest = self.limits, joint_pos[-1]
+    def measure(self, joint_pos: np.ndarray) -> tuple[float, float, float]:
+        """``(limit margin [rad], speed ratio, acceleration [rad/s²])`` that the newest frame of ``joint_pos``
+        [k + 1, 29] (a clip's first frames) adds to :class:`GateReport`'s: its limit margin, the acceleration at
+        it and the speed of the frame before it (0 where there are too few frames). The arithmetic is that of
+        ``np.gradient`` (central differences, one-sided at the first frame, as
+        :func:`~unitracker.motion.clip.finite_difference_velocities`) and ``np.diff``, so the values are
+        bit-identical to the report's."""
+        newest = joint_pos[-1]
         margin = float(np.minimum(newest - self.joint_limits[:, 0], self.joint_limits[:, 1] - newest).min())
+        dt = 1.0 / self.fps
+        speed = ratio = acceleration = 0.0
+        if len(joint_pos) == 2:
+            speed = (joint_pos[1] - joint_pos[0]) / dt
+        elif len(joint_pos) > 2:
+            before, middle = joint_pos[-3], joint_pos[-2]
+            speed = (newest - before) / (2.0 * dt)
+            acceleration = float(np.abs((newest - middle) - (middle - before)).max() * self.fps**2)
+        if len(joint_pos) >= 2:
+            ratio = float((np.abs(speed) / self.speed_limit).max())
+        return margin, ratio, acceleration
+
+    def violation(self, joint_pos: np.ndarray) -> str | None:
+        """The gate that the newest frame of ``joint_pos`` [k + 1, 29] fails (:meth:`measure`), or ``None``."""
+        limits = self.limits
+        margin, ratio, acceleration = self.measure(joint_pos)
         if margin < limits.min_joint_limit_margin:
             return f"joint limit margin {margin:.3f} rad < {limits.min_joint_limit_margin} rad"
-        if len(joint_pos) < 2:
-            return None
-        window = joint_pos[-3:]
-        speed = np.gradient(window, 1.0 / self.fps, axis=0)[0 if len(window) == 2 else 1]
-        ratio = float((np.abs(speed) / self.speed_limit).max())
         if ratio > limits.max_joint_speed_ratio:
             return f"joint speed {ratio:.2f} x limit > {limits.max_joint_speed_ratio}"
-        if len(window) == 3:
-            acceleration = float(np.abs(np.diff(window, n=2, axis=0)).max() * self.fps**2)
-            if acceleration > limits.max_joint_acceleration:
-                return f"joint acceleration {acceleration:.0f} rad/s² > {limits.max_joint_acceleration}"
+        if acceleration > limits.max_joint_acceleration:
+            return f"joint acceleration {acceleration:.0f} rad/s² > {limits.max_joint_acceleration}"
         return None
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -274,12 +275,18 @@ def _orientation_error(out: np.ndarray, target: np.ndarray, current: np.ndarray,
     mujoco.mju_rotVecQuat(out, scratch, current)
 
 
-def _solve(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
-    """``hessian⁻¹ · gradient`` of a symmetric positive definite system (LAPACK's Cholesky solve: NumPy's general
-    solver costs several times as much on these 18 × 18 systems, mostly in its Python wrapper)."""
-    from scipy.linalg import lapack
+@cache
+def _cholesky_solver():
+    """LAPACK's Cholesky solve of a symmetric positive definite system (NumPy's general solver costs several times
+    as much on these 18 × 18 systems, mostly in its Python wrapper); imported once, on first use."""
+    from scipy.linalg.lapack import dposv
 
-    _, solution, info = lapack.dposv(hessian, gradient)
+    return dposv
+
+
+def _solve(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+    """``hessian⁻¹ · gradient`` of a symmetric positive definite system."""
+    _, solution, info = _cholesky_solver()(hessian, gradient)
     return solution if info == 0 else np.linalg.solve(hessian, gradient)
 
 
