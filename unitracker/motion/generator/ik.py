@@ -71,8 +71,11 @@ class IKConfig:
     """Most Gauss–Newton steps for the first frame (which starts from the default pose)."""
     max_step: float = 0.05
     """Largest change of any unknown in one Gauss–Newton step [m or rad] (a trust region)."""
-    step_tolerance: float = 1e-8
-    """A frame is converged when no unknown moves more than this [m or rad] in a step."""
+    step_tolerance: float = 1e-6
+    """A frame is converged when no unknown moves more than this [m or rad] in a step (that step is still taken).
+    Near the solution each step is 20-200 times smaller than the one before, so the frame is then within about
+    1e-7 of it: at 1e-8 a frame took about one step more (a fifth of the iterations) for changes of at most 3e-6
+    rad in the clips (210 clips of every family, the same attempts passing)."""
 
 
 @dataclass(frozen=True, eq=False)
