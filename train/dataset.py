@@ -93,8 +93,8 @@ def summary(dataset) -> dict:
 
 
 def gaits(args: GaitArgs) -> None:
-    """Write ``gaits.csv`` (a row per clip: family, speed, cadence, step length, duty factor, flight, pelvis bob,
-    arm swing) and ``<family>.png`` (seed 0 from above and over time), and print the families' ranges."""
+    """Write ``gaits.csv`` (a row per clip: family, speed, cruise speed, cadence, step length, duty factor, flight,
+    pelvis bob, arm swing) and ``<family>.png`` (seed 0 from above and over time), and print the families' ranges."""
     import csv
 
     from unitracker.eval.figures import save_gait_figure
@@ -120,7 +120,8 @@ def gaits(args: GaitArgs) -> None:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    keys = ("speed", "cadence", "step_length", "duty_factor", "flight_fraction", "pelvis_bob", "arm_swing")
+    keys = ("speed", "cruise_speed", "cadence", "step_length", "duty_factor", "flight_fraction", "pelvis_bob",
+            "arm_swing")
     print(f"{'family':<28}" + "".join(f"{k:>18}" for k in keys))
     for family in dict.fromkeys(r["family"] for r in rows):
         mine = [r for r in rows if r["family"] == family]

@@ -211,6 +211,26 @@ def test_a_fast_run_reaches_its_speed_with_flight_within_the_motor_limits():
     assert report.max_joint_speed_ratio <= DYNAMIC_LIMITS.max_joint_speed_ratio
 
 
+def test_a_fast_walk_reaches_its_speed_with_steps_of_at_most_the_longest_walking_step():
+    from unitracker.motion.gait_stats import gait_stats
+    from unitracker.motion.generator.families_locomotion import MAX_WALK_STEP, walking_cadence
+    from unitracker.motion.generator.generate import _rng, generate_clip_and_report
+
+    seed = 276
+    rng = _rng("walk", seed, 0)
+    rng.uniform(8.0, 16.0)  # the clip's duration
+    target = rng.uniform(0.2, 1.5)  # the walk's cruising speed, the first draw of the planner
+    clip, report, attempt = generate_clip_and_report("walk", seed)
+    assert target > 1.49 and attempt == 0
+    stats = gait_stats(clip)
+    assert abs(stats.cruise_speed - target) < 0.03 * target, "between its starting and stopping steps"
+    assert stats.speed < stats.cruise_speed, "the mean counts the starting and stopping steps"
+    assert report.flight_frame_count == 0 and 0.45 < stats.duty_factor < 0.55, "a walk, not a run"
+    assert stats.step_length <= MAX_WALK_STEP and stats.cadence >= 0.93 * walking_cadence(target)
+    assert report.max_joint_speed_ratio <= DYNAMIC_LIMITS.max_joint_speed_ratio
+    assert walking_cadence(0.8) == pytest.approx(100.0) and walking_cadence(1.5) == pytest.approx(150.0)
+
+
 def test_quasi_static_families_keep_their_gates():
     from unitracker.motion.generator.gates import GateLimits
 

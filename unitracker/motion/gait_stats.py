@@ -14,7 +14,8 @@ import numpy as np
 from unitracker import robot
 from unitracker.motion.clip import MotionClip
 
-__all__ = ["CONTACT_HEIGHT", "CONTACT_SPEED", "GROUND_WINDOW", "GaitStats", "foot_contacts", "gait_stats"]
+__all__ = ["CONTACT_HEIGHT", "CONTACT_SPEED", "CRUISE_WINDOW", "GROUND_WINDOW", "GaitStats", "foot_contacts",
+           "gait_stats"]
 
 CONTACT_HEIGHT = 0.02
 """Height [m] of a foot's link origin above the ground under which it can be in contact."""
@@ -22,6 +23,8 @@ GROUND_WINDOW = 1.0
 """Window [s] over which the lowest foot link origin is taken as the ground."""
 CONTACT_SPEED = 0.4
 """Horizontal link-origin speed [m/s] under which a low foot is in contact."""
+CRUISE_WINDOW = 2.0
+"""Window [s] over which :attr:`GaitStats.cruise_speed` averages the pelvis speed."""
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,9 @@ class GaitStats:
 
     speed: float
     """Mean horizontal pelvis speed [m/s] (root travel over duration)."""
+    cruise_speed: float
+    """Highest mean horizontal pelvis speed [m/s] over :data:`CRUISE_WINDOW` seconds of the stepping (a generated
+    walk's speed between its starting and stopping steps; about :attr:`speed` for a steady loop)."""
     cadence: float
     """Touchdowns of either foot per minute [steps/min]."""
     step_length: float
@@ -76,9 +82,12 @@ def gait_stats(clip: MotionClip) -> GaitStats:
         cadence = 60.0 * (step_count - 1) / seconds
         duty = float(contact[window].mean())
         flight = float((~contact[window].any(axis=1)).mean())
-    travel = np.linalg.norm(np.diff(root[window, :2], axis=0), axis=-1).sum()
+    travel = np.linalg.norm(np.diff(root[window, :2], axis=0), axis=-1)  # [m] per frame
     duration = max((window.stop - window.start - 1) / clip.fps, 1.0 / clip.fps)
-    speed = float(travel / duration)
+    speed = float(travel.sum() / duration)
+    span = min(int(round(CRUISE_WINDOW * clip.fps)), len(travel))
+    travelled = np.concatenate([[0.0], np.cumsum(travel)])
+    cruise_speed = float((travelled[span:] - travelled[:-span]).max() * clip.fps / span) if span else speed
     if np.isfinite(cadence) and cadence > 0:
         step_length = speed / (cadence / 60.0)
     from scipy.ndimage import uniform_filter1d
@@ -88,6 +97,7 @@ def gait_stats(clip: MotionClip) -> GaitStats:
     shoulders = robot.index_of(robot.JOINT_NAMES, ("left_shoulder_pitch_joint", "right_shoulder_pitch_joint"))
     pitch = clip.joint_pos[window][:, shoulders]
     swing = np.percentile(pitch, 95, axis=0) - np.percentile(pitch, 5, axis=0)
-    return GaitStats(speed=speed, cadence=float(cadence), step_length=float(step_length), duty_factor=float(duty),
-                     flight_fraction=float(flight), pelvis_bob=float(np.percentile(bob, 95) - np.percentile(bob, 5)),
-                     arm_swing=float(swing.mean()), step_count=step_count)
+    return GaitStats(speed=speed, cruise_speed=cruise_speed, cadence=float(cadence), step_length=float(step_length),
+                     duty_factor=float(duty), flight_fraction=float(flight),
+                     pelvis_bob=float(np.percentile(bob, 95) - np.percentile(bob, 5)), arm_swing=float(swing.mean()),
+                     step_count=step_count)

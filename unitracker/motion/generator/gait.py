@@ -67,6 +67,10 @@ class GaitStyle:
     swing_rise: float = 0.5
     """Fraction of a walking swing over which the foot rises to :attr:`apex` (and, mirrored, comes down): 0.5 is a
     bump that peaks in mid-swing; less lifts the foot off and sets it down faster, with a plateau between."""
+    swing_delay: float = 0.08
+    """Fraction of a walking swing at its start in which the foot only rises (and, at its end, only comes down):
+    a slow step lifts the foot clear before it moves across; a fast one moves it at once, or the body runs ahead
+    of the waiting foot and the swing must catch up with the knee folded (walking only)."""
     heel_strike: float = 0.0
     """Toe-up foot pitch [rad] at touchdown of a forward step of :attr:`reference_step` length."""
     toe_off: float = 0.0
@@ -231,7 +235,7 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
             rise = bump(s ** (np.log(0.5) / np.log(style.swing_peak)))
             height = style.apex * rise + _RUN_CLEARANCE * plateau(s, _RUN_CLEARANCE_RISE)
         else:
-            across = minimum_jerk((s - 0.08) / 0.84)
+            across = minimum_jerk((s - style.swing_delay) / (1.0 - 2.0 * style.swing_delay))
             height = style.apex * (bump(s) if style.swing_rise >= 0.5 else plateau(s, style.swing_rise))
         pos[swinging, :2] = lift_pos[None, :2] + across[:, None] * (land_pos[:2] - lift_pos[:2])[None]
         pos[swinging, 2] = lift_pos[2] + minimum_jerk(s) * (land_pos[2] - lift_pos[2]) + height
