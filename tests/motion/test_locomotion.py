@@ -231,6 +231,29 @@ def test_a_fast_walk_reaches_its_speed_with_steps_of_at_most_the_longest_walking
     assert walking_cadence(0.8) == pytest.approx(100.0) and walking_cadence(1.5) == pytest.approx(150.0)
 
 
+def test_a_backward_walk_lands_on_its_toes_and_leaves_off_its_heels():
+    """Backward steps have the forward steps' rockers reversed in time, and the real backward walks' duty factor
+    (0.53-0.54 at 0.67-0.70 m/s)."""
+    from unitracker.motion.gait_stats import gait_stats
+    from unitracker.motion.generator import generate_clip_and_report
+    from unitracker.motion.generator.families_locomotion import _walk_back
+    from unitracker.motion.generator.generate import _rng
+
+    clip, _, attempt = generate_clip_and_report("walk_back", 1)
+    stats = gait_stats(clip)
+    assert attempt == 0 and stats.speed > 0.6 and 0.5 < stats.duty_factor < 0.56
+    rng = _rng("walk_back", 1, 0)
+    plan = _walk_back(rng, 1.0, robot_geometry(), FPS, float(rng.uniform(8.0, 16.0)))
+    left = 0  # robot.FEET_BODY_NAMES order
+    planted = plan.planted[:, left]
+    touchdowns = np.flatnonzero(planted[1:] & ~planted[:-1]) + 1
+    lift_offs = np.flatnonzero(~planted[1:] & planted[:-1]) + 1
+    pitch = plan.foot_rpy[:, left, 1]  # positive: toes down
+    assert len(touchdowns) > 4
+    assert (pitch[touchdowns[1:-1]] > 0.05).all(), "the forefoot lands first"
+    assert (pitch[lift_offs[1:-1] - 1] < -0.05).all(), "the toes rise before the heel leaves"
+
+
 def test_quasi_static_families_keep_their_gates():
     from unitracker.motion.generator.gates import GateLimits
 

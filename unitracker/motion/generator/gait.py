@@ -75,6 +75,12 @@ class GaitStyle:
     """Toe-up foot pitch [rad] at touchdown of a forward step of :attr:`reference_step` length."""
     toe_off: float = 0.0
     """Toe-down foot pitch [rad] at lift-off of a forward step of :attr:`reference_step` length."""
+    toe_strike: float = 0.0
+    """Toe-down foot pitch [rad] at touchdown of a backward step of :attr:`reference_step` length: the forefoot
+    lands first and the heel rolls down."""
+    heel_off: float = 0.0
+    """Toe-up foot pitch [rad] at lift-off of a backward step of :attr:`reference_step` length: the toes rise first,
+    the foot rolling back onto its heel."""
     rocker_time: float = 0.12
     """Duration [s] of the heel-strike and toe-off rotations in stance."""
     zmp_heel: float = 0.02
@@ -191,27 +197,35 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
         pitch[rocking] = angle
         pos[rocking] = _pivot_origin(np.repeat(pivot_w[None], count, 0), np.full(count, flat_yaw), angle, pivot_b)
 
-    def heel_rocker(arrived: float, strike: float, flat_xy: np.ndarray, flat_yaw: float, within: np.ndarray):
-        """From touchdown at ``arrived`` [s], the toe-up ``strike`` [rad] rolls flat about the heel."""
+    def rockers(share: float) -> tuple[float, np.ndarray, float, np.ndarray]:
+        """``(lift-off pitch, its pivot, touchdown pitch, its pivot)`` of a step of ``share`` of the reference step:
+        a forward step leaves off the toes (toe-down) and lands on the heel (toe-up); a backward one leaves off the
+        heel (toe-up) and lands on the toes (toe-down), where the style has backward rockers."""
+        if share < 0.0 and (style.heel_off or style.toe_strike):
+            return -style.heel_off * -share, heel_b, style.toe_strike * -share, toe_b
+        return style.toe_off * max(share, 0.0), toe_b, -(style.heel_strike * max(share, 0.0)), heel_b
+
+    def landing_rocker(arrived: float, angle: float, pivot_b: np.ndarray, flat_xy: np.ndarray, flat_yaw: float,
+                       within: np.ndarray):
+        """From touchdown at ``arrived`` [s], the foot's ``angle`` [rad] rolls flat about ``pivot_b``."""
         rocking = within & (times >= arrived) & (times < arrived + style.rocker_time)
         u = np.clip((times[rocking] - arrived) / style.rocker_time, 0.0, 1.0)
-        rock(rocking, -strike * (1.0 - minimum_jerk(u)), flat_xy, flat_yaw, heel_b)
+        rock(rocking, angle * (1.0 - minimum_jerk(u)), flat_xy, flat_yaw, pivot_b)
 
     xy, heading, arrived = np.asarray(start_xy, dtype=np.float64), float(start_yaw), 0.0
-    strike_prev = 0.0
+    landed, landed_on = 0.0, heel_b  # the last touchdown's pitch and pivot
     forward_prev = 0.0
     for i, step in enumerate(mine):
         share = float(np.clip(step.forward / style.reference_step, -1.0, 1.0))
-        strike = style.heel_strike * max(share, 0.0)
-        toe = style.toe_off * max(share, 0.0)
-        # Stance before this lift: heel rocker after the last touchdown, ZMP roll, toe rocker before lift-off.
+        lift_pitch, lift_pivot, land_pitch, land_pivot = rockers(share)
+        # Stance before this lift: the rocker after the last touchdown, ZMP roll, the rocker before lift-off.
         stance = (times >= arrived) & (times < step.lift)
-        if i > 0 and strike_prev > 0.0:
-            heel_rocker(arrived, strike_prev, xy, heading, stance)
-        if toe > 0.0:
+        if i > 0 and landed != 0.0:
+            landing_rocker(arrived, landed, landed_on, xy, heading, stance)
+        if lift_pitch != 0.0:
             rocking = stance & (times >= step.lift - style.rocker_time)
             u = np.clip((times[rocking] - (step.lift - style.rocker_time)) / style.rocker_time, 0.0, 1.0)
-            rock(rocking, toe * minimum_jerk(u), xy, heading, toe_b)
+            rock(rocking, lift_pitch * minimum_jerk(u), xy, heading, lift_pivot)
         if i == 0:
             roll[stance] = centre_x  # the first stance stands still
         else:
@@ -219,10 +233,10 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
             scale = float(np.clip(abs(forward_prev) / style.reference_step, 0.0, 1.0)) * np.sign(forward_prev)
             roll[stance] = centre_x + scale * (-style.zmp_heel + (style.zmp_heel + style.zmp_toe) * u)
         # Swing from the lift-off pose to the landing pose.
-        lift_pos = _pivot_origin((np.array([*xy, 0.0]) + rotz(heading) @ (toe_b * [1, 1, 0]))[None],
-                                 np.array([heading]), np.array([toe]), toe_b)[0]
-        land_heel = np.array([*step.xy, 0.0]) + rotz(step.yaw) @ (heel_b * [1, 1, 0])
-        land_pos = _pivot_origin(land_heel[None], np.array([step.yaw]), np.array([-strike]), heel_b)[0]
+        lift_pos = _pivot_origin((np.array([*xy, 0.0]) + rotz(heading) @ (lift_pivot * [1, 1, 0]))[None],
+                                 np.array([heading]), np.array([lift_pitch]), lift_pivot)[0]
+        land_at = np.array([*step.xy, 0.0]) + rotz(step.yaw) @ (land_pivot * [1, 1, 0])
+        land_pos = _pivot_origin(land_at[None], np.array([step.yaw]), np.array([land_pitch]), land_pivot)[0]
         swinging = (times >= step.lift) & (times < step.land)
         s = (times[swinging] - step.lift) / (step.land - step.lift)
         # A walking foot rises before it moves across; a running foot moves off at once, as the body runs ahead.
@@ -244,20 +258,22 @@ def _foot_track(times: np.ndarray, start_xy: np.ndarray, start_yaw: float, steps
             pos[swinging, :2] += kick[:, None] * rotz(step.yaw)[:2, 0][None]
             pos[swinging, 2] += kick
         yaw[swinging] = heading + across * (step.yaw - heading)
-        pitch[swinging] = toe + minimum_jerk(s) * (-strike - toe) + (0.6 * bump(s) ** 2 if step.kick > 0.0 else 0.0)
+        pitch[swinging] = (lift_pitch + minimum_jerk(s) * (land_pitch - lift_pitch)
+                           + (0.6 * bump(s) ** 2 if step.kick > 0.0 else 0.0))
         if style.running and style.swing_pitch:
             pitch[swinging] += style.swing_pitch * rise
             release[swinging] = rise
         contact[swinging] = False
-        # After landing: flat at the new pose (the heel rocker of the next stance overwrites its first frames).
+        # After landing: flat at the new pose (the landing rocker of the next stance overwrites its first frames).
         after = times >= step.land
         pos[after] = [step.xy[0], step.xy[1], z0]
         yaw[after] = step.yaw
         pitch[after] = 0.0
         roll[after] = centre_x
-        xy, heading, arrived, strike_prev, forward_prev = np.asarray(step.xy), step.yaw, step.land, strike, step.forward
-    if mine and strike_prev > 0.0:
-        heel_rocker(arrived, strike_prev, xy, heading, np.ones(frame_count, dtype=bool))
+        xy, heading, arrived, forward_prev = np.asarray(step.xy), step.yaw, step.land, step.forward
+        landed, landed_on = land_pitch, land_pivot
+    if mine and landed != 0.0:
+        landing_rocker(arrived, landed, landed_on, xy, heading, np.ones(frame_count, dtype=bool))
     return _FootTrack(pos=pos, pitch=pitch, yaw=yaw, contact=contact, roll=roll, release=release)
 
 
