@@ -130,8 +130,12 @@ def real_derivatives(real: list[MotionClip], procedural: list[MotionClip], *, te
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        # The longest sources first, so that the last to finish are short (the time grows with the frames: the
+        # 2,575-frame fall-and-get-up clip takes about 4 s, and the next longest source has 729 frames).
+        longest_first = sorted(range(len(jobs)), key=lambda k: -jobs[k][0].frame_count)
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(_derive, *zip(*jobs)))
+            futures = {k: pool.submit(_derive, *jobs[k]) for k in longest_first}
+            results = [futures[k].result() for k in range(len(jobs))]
     else:
         results = [_derive(clip, uppers) for clip, uppers in jobs]
     derived = [clip for clips, _ in results for clip in clips]
