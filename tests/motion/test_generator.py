@@ -327,9 +327,11 @@ def test_cache_round_trip_gives_identical_arrays(tmp_path, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(generate_module, "_generate_default", no_generation)
         cached = generate_default_clips(seed_count=1, families=families)
-    for a, b, c in zip(fresh, written, cached):
+    read_by_workers = generate_default_clips(seed_count=1, families=families, workers=2)
+    for a, b, c, d in zip(fresh, written, cached, read_by_workers):
         _assert_same_arrays(a, b)
         _assert_same_arrays(a, c)
+        _assert_same_arrays(a, d)
         assert a.name == c.name and a.source == c.source and a.licence == c.licence
 
     path.write_bytes(b"not an npz file")

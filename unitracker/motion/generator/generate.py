@@ -212,6 +212,13 @@ def _generate_default(key: tuple[str, int], cache: bool) -> MotionClip | GateFai
     return clip
 
 
+def _obtain(key: tuple[str, int], cache: bool) -> MotionClip | GateFailure:
+    """The clip of ``key`` from the cache (``cache`` and a usable file), else :func:`_generate_default`'s."""
+    if cache and (clip := _load_cached(*key, GeneratorConfig().fps)) is not None:
+        return clip
+    return _generate_default(key, cache)
+
+
 def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | None = None, cache: bool = True,
                            workers: int = 1, skip_failures: bool = False) -> list[MotionClip]:
     """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family (see
@@ -234,11 +241,12 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
         keys: The clips to generate.
         cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way),
             each as soon as it is made, so that an interrupted build keeps what it made.
-        workers: Processes generating the clips not in the cache (1 = in this process). They are started with
-            ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1 needs the usual
-            ``if __name__ == "__main__":`` guard. They take the clips of the dynamic families first, longest
-            families first (a dynamic clip costs several quasi-static ones), one clip at a time, so that the last
-            clips to finish are short ones; the clips do not depend on which process makes them.
+        workers: Processes generating the clips not in the cache and reading those in it (1 = in this process).
+            They are started with ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1
+            needs the usual ``if __name__ == "__main__":`` guard. They take the clips to generate first, those of
+            the dynamic families first, longest families first (a dynamic clip costs several quasi-static ones),
+            one clip at a time, so that the last clips to finish are short ones; the clips do not depend on which
+            process makes them.
         skip_failures: Leave out the (family, seed) pairs that no attempt makes pass the gates, instead of raising.
             Deterministic: the same pairs are left out every time.
 
@@ -249,13 +257,8 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
     keys = [(family, int(seed)) for family, seed in keys]
     for family in dict.fromkeys(family for family, _ in keys):
         family_spec(family)
-    fps = GeneratorConfig().fps
+    unique = list(dict.fromkeys(keys))
     clips: dict[tuple[str, int], MotionClip] = {}
-    if cache:
-        for key in keys:
-            if (clip := _load_cached(*key, fps)) is not None:
-                clips[key] = clip
-    missing = [key for key in dict.fromkeys(keys) if key not in clips]
     failed: dict[tuple[str, int], GateFailure] = {}
 
     def keep(key: tuple[str, int], result: MotionClip | GateFailure) -> None:
@@ -264,18 +267,22 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
         else:
             clips[key] = result
 
-    if workers > 1 and len(missing) > 1:
+    if workers > 1 and len(unique) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        order = sorted(missing, key=_expected_cost, reverse=True)  # stable: family, then seed order within a cost
+        # A cached clip is rebuilt by FK (about 40 ms, 90 s for the corpus in one process), so the workers read
+        # the cache too, after generating the clips it does not hold.
+        def order(key: tuple[str, int]) -> tuple[bool, bool, float]:
+            return (not (cache and _cache_path(*key).is_file()), *_expected_cost(key))
+
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_generate_default, key, cache): key for key in order}
+            futures = {pool.submit(_obtain, key, cache): key for key in sorted(unique, key=order, reverse=True)}
             for future in as_completed(futures):
                 keep(futures[future], future.result())
     else:
-        for key in missing:
-            keep(key, _generate_default(key, cache))
+        for key in unique:
+            keep(key, _obtain(key, cache))
     if failed and not skip_failures:
         raise next(failed[key] for key in keys if key in failed)
     return [clips[key] for key in keys if key in clips]
