@@ -4,7 +4,8 @@ The embedded default set (25 seeds of each quasi-static family) is what the test
 what a universal teacher trains on: with the real clips, it also holds time warps of the real training clips and
 procedural arm motions over their lower bodies (:func:`real_derivatives`). It is deterministic (clips are functions
 of family and seed), cached in the user cache like the default set, and generated in parallel, so that a fresh GPU
-machine rebuilds it on its 16 cores in about two and a half minutes rather than carrying it.
+machine rebuilds it on its 16 cores rather than carrying it: a build takes about 600 CPU-seconds (588 s on two
+shared cores here), an estimated 50-80 s there (docs/results/corpus/README.md).
 """
 
 from __future__ import annotations
