@@ -204,6 +204,39 @@ def test_generator_refuses_clips_that_fail_a_gate():
         generate_clip("squat", 0, config=GeneratorConfig(gates=GateLimits(min_com_margin=0.5), attempt_count=2))
 
 
+def test_joint_gates_frame_by_frame_agree_with_the_gate_report(samples):
+    """The joint gates the IK checks on each new frame find a violation as soon as its frames exist, and none in a
+    clip that passes; an attempt stopped by them is reported as such."""
+    from unitracker.motion.generator.gates import JointGates
+
+    limits = GateLimits()
+    gates = JointGates.of(limits, 50.0, robot_geometry())
+    clip, report, _ = samples[("kick", 0)]
+    assert all(gates.violation(clip.joint_pos[:k + 1]) is None for k in range(clip.frame_count))
+    # The speeds of every frame but the last (which the IK has no next frame for) and every acceleration, exactly.
+    measured = np.array([gates.measure(clip.joint_pos[:k + 1]) for k in range(clip.frame_count)])
+    assert measured[:, 0].min() == report.min_joint_limit_margin
+    assert measured[:, 2].max() == report.max_joint_acceleration
+    speed_ratio = np.abs(clip.joint_vel) / gates.speed_limit
+    assert measured[:, 1].max() == speed_ratio[:-1].max()
+    knee = robot.JOINT_NAMES.index("left_knee_joint")
+    # A step of the knee (accelerations), a knee moved at the first frame only (its one-sided speed), a knee
+    # beyond its limit.
+    for frame, frames, jump, expected in ((40, slice(40, None), 0.2, "joint acceleration"),
+                                          (0, slice(0, 1), 0.5, "joint speed"),
+                                          (70, slice(70, None), 5.0, "joint limit margin")):
+        joint_pos = clip.joint_pos.copy()
+        joint_pos[frames, knee] += jump
+        bad = clip_from_joints(clip.name, clip.fps, clip.root_pos_w, clip.root_quat_w, joint_pos, source=clip.source,
+                               licence=clip.licence, kinematics=robot_geometry().kinematics)
+        first = next(k for k in range(bad.frame_count) if gates.violation(joint_pos[:k + 1]) is not None)
+        assert first <= frame + 1 and expected in gates.violation(joint_pos[:first + 1])
+        assert any(v.startswith(expected) for v in gate_report(bad, limits=limits).violations(limits))
+    with pytest.raises(GateFailure, match="where the IK stopped"):
+        generate_clip("kick", 0, config=GeneratorConfig(gates=GateLimits(max_joint_acceleration=1.0),
+                                                        attempt_count=1))
+
+
 def test_gates_detect_penetration_slip_and_self_collision(samples):
     """The gate report catches a sunk root, a sliding stance foot and an arm driven into the torso."""
     clip = samples[("idle_sway", 0)][0]
@@ -234,25 +267,71 @@ def test_support_margin():
     assert support_margin(np.array([2.0, 2.0]), square) == pytest.approx(-np.sqrt(2.0))
 
 
+def test_vectorised_support_margins_equal_the_scalar_ones():
+    """The gates' per-frame support polygons (one sole's outline, or the hull of both, reused across frames while
+    it still encloses the corners) give the margins of :func:`support_margin` on the corners themselves."""
+    from unitracker.motion.generator.gates import _outline, _polygon_margins, _support_polygons
+    from unitracker.motion.generator.profiles import rot_rpy
+
+    geometry = robot_geometry()
+    rng = np.random.default_rng(0)
+    frame_count = 60
+    # Feet that turn, pitch (heel and toe rockers) and move apart, a few frames at a time.
+    yaw = np.repeat(rng.uniform(-0.4, 0.4, (frame_count // 6, 2)), 6, axis=0)
+    pitch = rng.uniform(-0.3, 0.3, (frame_count, 2)) * (rng.random((frame_count, 1)) < 0.5)
+    origin = np.repeat(rng.uniform(-0.2, 0.2, (frame_count // 6, 2, 2)), 6, axis=0) + [[0.0, 0.12], [0.0, -0.12]]
+    rotation = rot_rpy(np.zeros_like(pitch), pitch, yaw)  # [T, 2, 3, 3]
+    sole_xy = origin[:, :, None] + np.einsum("tfij,fpj->tfpi", rotation, geometry.sole_points_b)[..., :2]
+    contact = rng.random((frame_count, 2)) < 0.7
+    contact[~contact.any(axis=1), 0] = True
+    points = rng.uniform(-0.3, 0.3, (frame_count, 2))
+    points[::3] = sole_xy[::3, 0, 0]  # some on a corner
+
+    outline = [_outline(geometry.sole_points_b[f]) for f in range(2)]
+    margins = _polygon_margins(points, _support_polygons(sole_xy, contact, outline))
+    expected = [support_margin(points[t], np.concatenate([sole_xy[t, f, outline[f]] for f in range(2)
+                                                          if contact[t, f]])) for t in range(frame_count)]
+    np.testing.assert_allclose(margins, expected, rtol=0.0, atol=1e-10)
+    assert (margins > 0).any() and (margins < 0).any()
+
+
+def test_ik_orientation_error_is_the_world_rotation_from_current_to_target():
+    from scipy.spatial.transform import Rotation
+
+    from unitracker.motion.generator.ik import _orientation_error
+
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        target, current = Rotation.random(random_state=rng), Rotation.random(random_state=rng)
+        error = np.zeros(3)
+        _orientation_error(error, target.as_quat(scalar_first=True), current.as_quat(scalar_first=True), np.zeros(3))
+        turned = Rotation.from_rotvec(error) * current
+        assert (turned.inv() * target).magnitude() < 1e-9
+        assert np.linalg.norm(error) <= np.pi + 1e-12
+
+
 def test_cache_round_trip_gives_identical_arrays(tmp_path, monkeypatch):
-    """Cached clips equal fresh ones; a cached clip is not regenerated; a corrupt cache file is replaced."""
+    """Cached clips equal fresh ones (the worker processes write them); a cached clip is not regenerated; a corrupt
+    cache file is replaced."""
     monkeypatch.setenv("UNITRACKER_CACHE", str(tmp_path))
     families = ("squat", "march")
     fresh = generate_default_clips(seed_count=1, families=families, cache=False)
-    written = generate_default_clips(seed_count=1, families=families)
+    written = generate_default_clips(seed_count=1, families=families, workers=2)
     path = cache_root() / "squat" / "000.npz"
     assert path.is_file() and cache_root().name == GENERATOR_VERSION
     assert not list(cache_root().rglob("*.tmp"))
 
-    def no_generation(key):
+    def no_generation(key, cache):
         raise AssertionError(f"regenerated {key} instead of reading the cache")
 
     with monkeypatch.context() as m:
         m.setattr(generate_module, "_generate_default", no_generation)
         cached = generate_default_clips(seed_count=1, families=families)
-    for a, b, c in zip(fresh, written, cached):
+    read_by_workers = generate_default_clips(seed_count=1, families=families, workers=2)
+    for a, b, c, d in zip(fresh, written, cached, read_by_workers):
         _assert_same_arrays(a, b)
         _assert_same_arrays(a, c)
+        _assert_same_arrays(a, d)
         assert a.name == c.name and a.source == c.source and a.licence == c.licence
 
     path.write_bytes(b"not an npz file")
@@ -271,9 +350,13 @@ def test_cache_round_trip_gives_identical_arrays(tmp_path, monkeypatch):
 
 
 def test_worker_processes_give_identical_clips():
-    """Clips generated in spawned worker processes equal those generated here."""
-    families = ("idle_sway", "steps")
-    here = generate_default_clips(seed_count=1, families=families, cache=False)
-    there = generate_default_clips(seed_count=1, families=families, cache=False, workers=2)
+    """Clips generated in spawned worker processes equal those generated here, in the order asked for, although
+    the pool takes the dynamic families first."""
+    from unitracker.motion.generator import generate_clips
+
+    keys = [("idle_sway", 0), ("steps", 0), ("hop", 0), ("idle_sway", 1)]
+    here = generate_clips(keys, cache=False)
+    there = generate_clips(keys, cache=False, workers=2)
+    assert [c.name for c in there] == [clip_name(*key) for key in keys]
     for a, b in zip(here, there):
         _assert_same_arrays(a, b)

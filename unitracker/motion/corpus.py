@@ -4,7 +4,8 @@ The embedded default set (25 seeds of each quasi-static family) is what the test
 what a universal teacher trains on: with the real clips, it also holds time warps of the real training clips and
 procedural arm motions over their lower bodies (:func:`real_derivatives`). It is deterministic (clips are functions
 of family and seed), cached in the user cache like the default set, and generated in parallel, so that a fresh GPU
-machine rebuilds it on its 16 cores in about two and a half minutes rather than carrying it.
+machine rebuilds it on its 16 cores rather than carrying it: a build takes about 600 CPU-seconds (588 s on two
+shared cores here), an estimated 50-80 s there (docs/results/corpus/README.md).
 """
 
 from __future__ import annotations
@@ -75,26 +76,22 @@ def evaluation_group_of_clip(name: str) -> str:
 def corpus_clips(config: CorpusConfig = CorpusConfig(), *, families: tuple[str, ...] | None = None, workers: int = 1,
                  cache: bool = True) -> list[MotionClip]:
     """The corpus's procedural clips, quasi-static families first, then locomotion, then whole-body (see
-    :func:`~unitracker.motion.generator.generate_default_clips` for ``workers`` and ``cache``). The few seeds that
-    no attempt makes pass the gates are left out (the same ones every time).
+    :func:`~unitracker.motion.generator.generate_clips` for ``workers`` and ``cache``: one pool of processes makes
+    them all). The few seeds that no attempt makes pass the gates are left out (the same ones every time).
 
     Args:
         families: Only these families (default: all of the corpus's).
     """
-    from unitracker.motion.generator import generate_default_clips
+    from unitracker.motion.generator import generate_clips
 
     parts = ((FAMILIES, config.static_seed_count), (LOCOMOTION_FAMILIES, config.locomotion_seed_count),
              (WHOLE_BODY_FAMILIES, config.whole_body_seed_count))
     unknown = set(families or ()) - set(ALL_FAMILIES)
     if unknown:
         raise KeyError(f"unknown motion families {sorted(unknown)}; known: {', '.join(ALL_FAMILIES)}")
-    clips: list[MotionClip] = []
-    for names, seed_count in parts:
-        chosen = tuple(f for f in names if families is None or f in families)
-        if chosen:
-            clips += generate_default_clips(seed_count=seed_count, families=chosen, cache=cache, workers=workers,
-                                            skip_failures=True)
-    return clips
+    keys = [(family, seed) for names, seed_count in parts for family in names
+            if families is None or family in families for seed in range(seed_count)]
+    return generate_clips(keys, cache=cache, workers=workers, skip_failures=True)
 
 
 REAL_WARP_FACTORS: tuple[float, ...] = (0.8, 0.9, 1.1, 1.25)
@@ -134,8 +131,12 @@ def real_derivatives(real: list[MotionClip], procedural: list[MotionClip], *, te
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        # The longest sources first, so that the last to finish are short (the time grows with the frames: the
+        # 2,575-frame fall-and-get-up clip takes about 4 s, and the next longest source has 729 frames).
+        longest_first = sorted(range(len(jobs)), key=lambda k: -jobs[k][0].frame_count)
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(_derive, *zip(*jobs)))
+            futures = {k: pool.submit(_derive, *jobs[k]) for k in longest_first}
+            results = [futures[k].result() for k in range(len(jobs))]
     else:
         results = [_derive(clip, uppers) for clip, uppers in jobs]
     derived = [clip for clips, _ in results for clip in clips]

@@ -14,14 +14,15 @@ import numpy as np
 from unitracker.motion.clip import MotionClip
 from unitracker.motion.fk import clip_from_joints
 from unitracker.motion.generator.families import FAMILIES, build_plan, family_spec
-from unitracker.motion.generator.gates import DYNAMIC_LIMITS, GateLimits, GateReport, gate_report
+from unitracker.motion.generator.gates import DYNAMIC_LIMITS, GateLimits, GateReport, JointGates, gate_report
 from unitracker.motion.generator.geometry import robot_geometry
 from unitracker.motion.generator.ik import IKConfig, IKResult, solve_plan
 
 __all__ = ["GENERATOR_VERSION", "LICENCE", "GateFailure", "GeneratorConfig", "cache_root", "clip_name",
-           "generate_clip", "generate_clip_and_report", "generate_default_clips", "source_digest"]
+           "generate_clip", "generate_clip_and_report", "generate_clips", "generate_default_clips",
+           "source_digest"]
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 """Version of the generator's output. Bump it whenever a change alters any generated array: it keys the cache
 folder. Each cache file also records :func:`source_digest`, so that a file written by other code of the same
 version (an edit that forgot the bump) is regenerated rather than served."""
@@ -86,10 +87,23 @@ def _generate(family: str, seed: int, config: GeneratorConfig) -> tuple[MotionCl
     gates, ik = (config.dynamic_gates, config.dynamic_ik) if dynamic else (config.gates, config.ik)
     geometry = robot_geometry()
     failures: list[tuple[str, ...]] = []
+    joint_gates = JointGates.of(gates, config.fps, geometry)
     for attempt in range(config.attempt_count):
         scale = config.amplitude_scale * config.shrink**attempt
         plan = build_plan(family, _rng(family, seed, attempt), scale, geometry, config.fps)
-        solved = solve_plan(plan, geometry, ik)
+        stopped: list[str] = []
+
+        def stop(joint_pos: np.ndarray) -> bool:
+            """Stop the IK at the first frame that fails a joint gate (the clip would fail it)."""
+            violation = joint_gates.violation(joint_pos)
+            if violation is not None:
+                stopped.append(f"{violation} at frame {len(joint_pos) - 1}, where the IK stopped")
+            return violation is not None
+
+        solved = solve_plan(plan, geometry, ik, stop=stop)
+        if solved is None:
+            failures.append(tuple(stopped))
+            continue
         clip = _clip(family, seed, config.fps, solved.root_pos, solved.root_quat_xyzw, solved.joint_pos)
         report = gate_report(clip, limits=gates, geometry=geometry)
         violations = report.violations(gates)
@@ -184,27 +198,55 @@ def _store(family: str, seed: int, fps: float, solved: IKResult) -> None:
         root_pos=solved.root_pos, root_quat_xyzw=solved.root_quat_xyzw, joint_pos=solved.joint_pos))
 
 
-def _generate_default(key: tuple[str, int]) -> tuple[MotionClip, IKResult] | GateFailure:
-    """The clip of ``key`` and its IK solution, or the failure if no attempt meets the gates (returned rather than
-    raised, so that a parallel build keeps the other clips)."""
+def _generate_default(key: tuple[str, int], cache: bool) -> MotionClip | GateFailure:
+    """The clip of ``key``, written to the cache if ``cache``, or the failure if no attempt meets the gates
+    (returned rather than raised, so that a parallel build keeps the other clips). Each worker process writes its
+    own clips' cache files: written by the parent, one after another, their flushes to disk would be a serial part
+    of a parallel build."""
     try:
         clip, _, _, solved = _generate(*key, GeneratorConfig())
     except GateFailure as failure:
         return failure
-    return clip, solved
+    if cache:
+        _store(*key, clip.fps, solved)
+    return clip
+
+
+def _obtain(key: tuple[str, int], cache: bool) -> MotionClip | GateFailure:
+    """The clip of ``key`` from the cache (``cache`` and a usable file), else :func:`_generate_default`'s."""
+    if cache and (clip := _load_cached(*key, GeneratorConfig().fps)) is not None:
+        return clip
+    return _generate_default(key, cache)
 
 
 def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | None = None, cache: bool = True,
                            workers: int = 1, skip_failures: bool = False) -> list[MotionClip]:
-    """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family.
+    """The embedded default dataset: seeds ``0 .. seed_count-1`` of every family, family by family (see
+    :func:`generate_clips` for the other arguments).
 
     Args:
         seed_count: Seeds per family.
         families: Families to generate (default: all of :data:`FAMILIES`).
-        cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way).
-        workers: Processes generating the clips not in the cache (1 = in this process). They are started with
-            ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1 needs the usual
-            ``if __name__ == "__main__":`` guard.
+    """
+    families = FAMILIES if families is None else tuple(families)
+    return generate_clips([(family, seed) for family in families for seed in range(seed_count)], cache=cache,
+                          workers=workers, skip_failures=skip_failures)
+
+
+def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: int = 1,
+                   skip_failures: bool = False) -> list[MotionClip]:
+    """The clips of ``keys``, ``(family, seed)`` pairs, in that order.
+
+    Args:
+        keys: The clips to generate.
+        cache: Read clips from, and write new ones to, :func:`cache_root` (the arrays are identical either way),
+            each as soon as it is made, so that an interrupted build keeps what it made.
+        workers: Processes generating the clips not in the cache and reading those in it (1 = in this process).
+            They are started with ``spawn`` (safe next to threads and CUDA), so a script that passes more than 1
+            needs the usual ``if __name__ == "__main__":`` guard. They take the clips to generate first, those of
+            the dynamic families first, longest families first (a dynamic clip costs several quasi-static ones),
+            one clip at a time, so that the last clips to finish are short ones; the clips do not depend on which
+            process makes them.
         skip_failures: Leave out the (family, seed) pairs that no attempt makes pass the gates, instead of raising.
             Deterministic: the same pairs are left out every time.
 
@@ -212,37 +254,42 @@ def generate_default_clips(*, seed_count: int = 25, families: tuple[str, ...] | 
         KeyError: if a family is unknown.
         GateFailure: if a clip cannot meet the gates (never for the shipped families and seeds).
     """
-    families = FAMILIES if families is None else tuple(families)
-    for family in families:
+    keys = [(family, int(seed)) for family, seed in keys]
+    for family in dict.fromkeys(family for family, _ in keys):
         family_spec(family)
-    keys = [(family, seed) for family in families for seed in range(seed_count)]
-    fps = GeneratorConfig().fps
+    unique = list(dict.fromkeys(keys))
     clips: dict[tuple[str, int], MotionClip] = {}
-    if cache:
-        for key in keys:
-            if (clip := _load_cached(*key, fps)) is not None:
-                clips[key] = clip
-    missing = [key for key in keys if key not in clips]
-    failed: list[GateFailure] = []
+    failed: dict[tuple[str, int], GateFailure] = {}
 
-    def keep(key: tuple[str, int], result: tuple[MotionClip, IKResult] | GateFailure) -> None:
+    def keep(key: tuple[str, int], result: MotionClip | GateFailure) -> None:
         if isinstance(result, GateFailure):
-            failed.append(result)
-            return
-        clips[key] = result[0]
-        if cache:  # as each arrives, so that an interrupted build keeps what it made
-            _store(*key, fps, result[1])
+            failed[key] = result
+        else:
+            clips[key] = result
 
-    if workers > 1 and len(missing) > 1:
+    if workers > 1 and len(unique) > 1:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        # A cached clip is rebuilt by FK (about 40 ms, 90 s for the corpus in one process), so the workers read
+        # the cache too, after generating the clips it does not hold.
+        def order(key: tuple[str, int]) -> tuple[bool, bool, float]:
+            return (not (cache and _cache_path(*key).is_file()), *_expected_cost(key))
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for key, result in zip(missing, pool.map(_generate_default, missing, chunksize=2)):
-                keep(key, result)
+            futures = {pool.submit(_obtain, key, cache): key for key in sorted(unique, key=order, reverse=True)}
+            for future in as_completed(futures):
+                keep(futures[future], future.result())
     else:
-        for key in missing:
-            keep(key, _generate_default(key))
+        for key in unique:
+            keep(key, _obtain(key, cache))
     if failed and not skip_failures:
-        raise failed[0]
+        raise next(failed[key] for key in keys if key in failed)
     return [clips[key] for key in keys if key in clips]
+
+
+def _expected_cost(key: tuple[str, int]) -> tuple[bool, float]:
+    """Sort key of a clip's generation time: dynamic families before quasi-static ones, then by the longest clip
+    the family draws."""
+    family = family_spec(key[0])
+    return family.dynamic, family.max_duration
