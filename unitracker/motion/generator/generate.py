@@ -271,7 +271,7 @@ def generate_clips(keys: list[tuple[str, int]], *, cache: bool = True, workers: 
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        # A cached clip is rebuilt by FK (about 40 ms, 90 s for the corpus in one process), so the workers read
+        # A cached clip is rebuilt by FK and finite differences (about 11 ms for 600 frames), so the workers read
         # the cache too, after generating the clips it does not hold.
         def order(key: tuple[str, int]) -> tuple[bool, bool, float]:
             return (not (cache and _cache_path(*key).is_file()), *_expected_cost(key))
