@@ -8,7 +8,8 @@
 # DETACH=1 runs the training in a session of its own that outlives the call, so that one leg can train longer than
 # a call may last and pays the dataset read, kernel builds and graph capture (about 140 s) once: the call that starts
 # it, and every later call with the same LEG, waits up to WAIT seconds (default 560) for it, returns its log so far,
-# and once it has ended ships and scores as above. Keep the calls within 30 s of each other, or the machine is lost.
+# and once it has ended ships and scores as above; a call that leaves it training returns its latest checkpoint,
+# shipped, as teacher_universal_partial.pt. Keep the calls within 30 s of each other, or the machine is lost.
 source tools/gpu/common.sh
 call_start=$(date +%s)
 BUDGET=${BUDGET:-420}
@@ -60,4 +61,11 @@ while [ ! -f $leg.rc ] && [ $(( $(date +%s) - call_start )) -lt $WAIT ]; do slee
 quiet < $leg.log > $OUT/leg$LEG.log
 tail -3 $OUT/leg$LEG.log
 if [ -f $leg.rc ]; then echo "leg $LEG ended with exit code $(cat $leg.rc)"; finish
-else echo "leg $LEG still training after $(( $(date +%s) - call_start )) s of this call"; fi
+else  # what it has so far, in case the machine is lost before the end
+  echo "leg $LEG still training after $(( $(date +%s) - call_start )) s of this call"
+  if [ -f $RUN/checkpoint.pt ]; then
+    cp $RUN/checkpoint.pt /tmp/partial.pt && python train/ship.py /tmp/partial.pt $OUT/teacher_universal_partial.pt \
+      >> $OUT/leg$LEG.log 2>&1
+    tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard
+  fi
+fi
