@@ -67,7 +67,7 @@ def test_reward_terms():
 
 def test_onnx_contract_reads_the_layout():
     """The exported observation layout's field sizes are the layout's."""
-    from unitracker.export.onnx import observation_layout
+    from unitracker.export.contract import observation_layout
 
     exported = observation_layout(2, 3, control_rate_hz=50.0)
     assert [f["size"] for f in exported["proprio_fields"]] == _sizes(list(L.PROPRIO_FIELDS), L.PROPRIO_SIZE)

@@ -113,14 +113,8 @@ def main(args: Args) -> None:
     from unitracker import robot
     from unitracker.env.config import student_env_config
     from unitracker.learn.checkpoint import trained_env_config
-    from unitracker.export.onnx import (
-        OutputJoints,
-        contract_from_env_config,
-        export_policy_onnx,
-        layout_hash,
-        load_policy_onnx,
-        parity_error,
-    )
+    from unitracker.export.contract import OutputJoints, contract_from_env_config, layout_hash
+    from unitracker.export.onnx import export_policy_onnx, load_policy_onnx, parity_error
 
     base = student_env_config(1)
     if args.checkpoint is not None:

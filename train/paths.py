@@ -146,7 +146,8 @@ def main(args: Args) -> None:
         checks.require_file("onnx", policy)
     checks.require_writable_dir("out_dir", args.out_dir)
     from unitracker.eval.mujoco_sim import MujocoSimConfig, MujocoTracker, check_clip
-    from unitracker.export.onnx import PolicyFileError, load_policy_onnx
+    from unitracker.export.contract import PolicyFileError
+    from unitracker.export.onnx import load_policy_onnx
 
     if not args.onnx:
         raise SystemExit("name at least one policy (--onnx)")

@@ -135,7 +135,8 @@ def play(args: Args, clips: list, families: dict[str, str], what: str, *, load_s
         render_clip_video,
     )
     from unitracker.eval.report import summary_line, write_report
-    from unitracker.export.onnx import PolicyFileError, load_policy_onnx
+    from unitracker.export.contract import PolicyFileError
+    from unitracker.export.onnx import load_policy_onnx
 
     try:
         policy = load_policy_onnx(args.onnx, threads=args.threads)

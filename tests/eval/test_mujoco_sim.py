@@ -27,7 +27,8 @@ from unitracker.eval.mujoco_sim import (
     format_gap_table,
     gap_table,
 )
-from unitracker.export.onnx import contract_from_env_config, export_policy_onnx, load_policy_onnx
+from unitracker.export.contract import contract_from_env_config
+from unitracker.export.onnx import export_policy_onnx, load_policy_onnx
 from unitracker.layout import JOINT_COUNT, PROPRIO_SIZE, ROOT_COORD_COUNT, ROOT_DOF_COUNT, ROOT_QUAT
 
 OBS_ATOL = 1e-4

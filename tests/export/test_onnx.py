@@ -12,15 +12,8 @@ import torch
 
 from unitracker import robot
 from unitracker.env.config import EnvConfig
-from unitracker.export.onnx import (
-    OutputJoints,
-    PolicyFileError,
-    contract_from_env_config,
-    export_policy_onnx,
-    layout_hash,
-    load_policy_onnx,
-    parity_error,
-)
+from unitracker.export.contract import OutputJoints, PolicyFileError, contract_from_env_config, layout_hash
+from unitracker.export.onnx import export_policy_onnx, load_policy_onnx, parity_error
 from unitracker.learn.normalizer import ObsNormalizer
 
 PARITY_ATOL = 1e-5
