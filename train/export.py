@@ -12,7 +12,7 @@ held at their default (for 29-DoF deploy stacks). The metadata holds unitracker'
 pose, gains, effort limits, action scale and clip, rates, conventions and the observation layout with its hash)
 and, beside it, the comma-separated keys mjlab/BeyondMimic deploy code reads (``joint_names``,
 ``default_joint_pos``, ``joint_stiffness``, ``joint_damping``, ``action_scale``, ``observation_names``); see
-:mod:`unitracker.export.onnx`.
+:mod:`unitracker.export.contract` (and :mod:`unitracker.export.onnx` for the graph).
 After writing, the file is loaded back through :func:`unitracker.export.onnx.load_policy_onnx` (every contract
 check) and compared with the torch module on ``--check-count`` random observations; the script exits non-zero if
 they differ by more than ``--tolerance``. The last line printed is a JSON summary.

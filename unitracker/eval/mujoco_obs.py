@@ -257,7 +257,7 @@ class StudentObservationBuilder:
 
     @classmethod
     def for_contract(cls, contract) -> StudentObservationBuilder:
-        """A builder for the layout of a :class:`unitracker.export.onnx.PolicyContract`."""
+        """A builder for the layout of a :class:`unitracker.export.contract.PolicyContract`."""
         return cls(default_joint_pos=np.asarray(contract.default_joint_pos), history_length=contract.history_length,
                    future_count=contract.future_count)
 

@@ -93,7 +93,7 @@ def g1_mjcf_text(contract, config: MujocoSimConfig = MujocoSimConfig(), *, mjcf_
     """The MJCF of the sim-to-sim G1: locked joints removed, armature, actuators, ground, solver options.
 
     Args:
-        contract: The policy's :class:`unitracker.export.onnx.PolicyContract` (joints, gains, rates).
+        contract: The policy's :class:`unitracker.export.contract.PolicyContract` (joints, gains, rates).
 
     Raises:
         ValueError: if the MJCF lacks a joint to lock, or its remaining hinges differ from the contract's joints.
