@@ -1,9 +1,12 @@
 # One leg of the universal teacher (stage 1 on the corpus and the real clips). The first leg on a machine rebuilds
-# the corpus in the user cache with 16 processes (timed, into corpus.txt). Every leg continues runs/universal, or
-# starts from INIT at full penalties (default: the shipped teacher; SCORE_INIT=1 scores it first), trains for BUDGET
-# seconds with real clips weighing REAL_WEIGHT in the start draws, and scores the checkpoint per evaluation group on
-# SPLITS (default: test; none with SPLITS=" "). Back: the shipped policy, the leg's log, the scores (summary JSON and
-# per-clip CSV), the run's TensorBoard events. LEG: the leg's number (names the files).
+# the corpus in the user cache with 16 processes (timed, into corpus.txt). Every leg continues runs/universal when
+# the machine has it, else a carried portable checkpoint of an earlier lease's leg on the same corpus
+# (.gpu/universal_portable.pt.0*: its optimiser, learning rate, sampler and penalty scale go on), else starts from
+# INIT at full penalties (default: the shipped teacher; SCORE_INIT=1 scores it first); it trains for BUDGET seconds
+# with real clips weighing REAL_WEIGHT in the start draws, and scores the checkpoint per evaluation group on SPLITS
+# (default: test; none with SPLITS=" "). Back: the shipped policy, the portable checkpoint in 15-MB parts
+# (universal_portable.pt.NN, for the next lease's .gpu/), the leg's log, the scores (summary JSON and per-clip CSV),
+# the run's TensorBoard events. LEG: the leg's number (names the files).
 #
 # DETACH=1 runs the training in a session of its own that outlives the call, so that one leg can train longer than
 # a call may last and pays the dataset read, kernel builds and graph capture (about 140 s) once: the call that starts
@@ -28,6 +31,7 @@ score() {  # score CHECKPOINT SPLIT TAG
 finish() {  # ship, return the events, score
   python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
   tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard  # the periodic evaluations, for the curve
+  in_parts $RUN/portable.pt universal_portable.pt
   for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
 }
 if [ ! -f /tmp/ucache/.corpus ]; then
@@ -37,6 +41,8 @@ if [ ! -f /tmp/ucache/.corpus ]; then
   tail -3 $OUT/corpus.txt
 fi
 if [ -f $RUN/checkpoint.pt ]; then FROM="--resume $RUN/checkpoint.pt"
+elif [ -f .gpu/universal_portable.pt.00 ]; then
+  cat .gpu/universal_portable.pt.0* > /tmp/universal_portable.pt; FROM="--resume /tmp/universal_portable.pt"
 else
   FROM="--init $INIT --curriculum.start 1.0"
   if [ -n "$SCORE_INIT" ]; then score $INIT test leg0_test; fi
@@ -67,5 +73,6 @@ else  # what it has so far, in case the machine is lost before the end
     cp $RUN/checkpoint.pt /tmp/partial.pt && python train/ship.py /tmp/partial.pt $OUT/teacher_universal_partial.pt \
       >> $OUT/leg$LEG.log 2>&1
     tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard
+    cp $RUN/portable.pt /tmp/partial_portable.pt && in_parts /tmp/partial_portable.pt universal_portable.pt
   fi
 fi
