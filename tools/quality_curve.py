@@ -35,7 +35,7 @@ def main(path: Path) -> Path:
     rate.set_ylabel("success rate [%]")
     error.set_ylabel("MPKPE [mm]")
     for ax in (rate, error):
-        ax.set_xlabel("GPU minutes of stage-1 training (one H100)")
+        ax.set_xlabel("GPU minutes of stage-1 training (one card: H100 to 34.6 min, then H200)")
         ax.grid(alpha=0.3)
     rate.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
