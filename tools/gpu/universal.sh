@@ -20,7 +20,7 @@ LEG=${LEG:-1}
 INIT=${INIT:-checkpoints/teacher.pt}
 REAL_WEIGHT=${REAL_WEIGHT:-1}
 WAIT=${WAIT:-560}
-RUN=$PWD/runs/universal
+RUN=runs/universal  # the detached training reaches the same folder through a link (below)
 DATA="--corpus --workers 16 --real"
 score() {  # score CHECKPOINT SPLIT TAG
   python train/evaluate.py --checkpoint "$1" $DATA --split "$2" --device cuda --env-count 4096 \
@@ -28,10 +28,13 @@ score() {  # score CHECKPOINT SPLIT TAG
   tail -8 /tmp/eval_$3.log
   cp /tmp/eval_$3/summary.json $OUT/summary_$3.json; cp /tmp/eval_$3/clips.csv $OUT/clips_$3.csv
 }
-finish() {  # ship, return the events, score
-  python train/ship.py $RUN/checkpoint.pt $OUT/teacher_universal.pt >> $OUT/leg$LEG.log 2>&1
+send_back() {  # send_back CHECKPOINT PORTABLE NAME: CHECKPOINT shipped as NAME, the events, PORTABLE in parts
+  python train/ship.py $1 $OUT/$3 >> $OUT/leg$LEG.log 2>&1
   tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard  # the periodic evaluations, for the curve
-  in_parts $RUN/portable.pt universal_portable.pt
+  in_parts $2 universal_portable.pt
+}
+finish() {  # send back, score
+  send_back $RUN/checkpoint.pt $RUN/portable.pt teacher_universal.pt
   for split in ${SPLITS-test}; do score $RUN/checkpoint.pt $split leg${LEG}_$split; done
 }
 if [ ! -f /tmp/ucache/.corpus ]; then
@@ -59,7 +62,8 @@ fi
 leg=/tmp/universal_leg$LEG  # .log, .rc (once ended), src/ (the code it runs)
 if [ ! -d $leg.src ]; then
   echo "universal leg $LEG (detached): $FROM, budget $BUDGET s"
-  mkdir -p $leg.src && cp -a train unitracker checkpoints assets pyproject.toml $leg.src/
+  mkdir -p $leg.src runs && cp -a train unitracker checkpoints assets pyproject.toml $leg.src/
+  ln -s $PWD/runs $leg.src/runs
   (cd $leg.src && PYTHONPATH=/tmp/site:$leg.src setsid nohup bash -c "$TRAIN $FROM > $leg.log 2>&1; echo \$? > $leg.rc" \
     < /dev/null > /dev/null 2>&1 &)
 fi
@@ -69,10 +73,8 @@ tail -3 $OUT/leg$LEG.log
 if [ -f $leg.rc ]; then echo "leg $LEG ended with exit code $(cat $leg.rc)"; finish
 else  # what it has so far, in case the machine is lost before the end
   echo "leg $LEG still training after $(( $(date +%s) - call_start )) s of this call"
-  if [ -f $RUN/checkpoint.pt ]; then
-    cp $RUN/checkpoint.pt /tmp/partial.pt && python train/ship.py /tmp/partial.pt $OUT/teacher_universal_partial.pt \
-      >> $OUT/leg$LEG.log 2>&1
-    tar -czf $OUT/tensorboard_leg$LEG.tgz -C $RUN tensorboard
-    cp $RUN/portable.pt /tmp/partial_portable.pt && in_parts /tmp/partial_portable.pt universal_portable.pt
+  if [ -f $RUN/checkpoint.pt ]; then  # copies: the training may write the next ones meanwhile
+    cp $RUN/checkpoint.pt /tmp/partial.pt && cp $RUN/portable.pt /tmp/partial_portable.pt &&
+      send_back /tmp/partial.pt /tmp/partial_portable.pt teacher_universal_partial.pt
   fi
 fi
