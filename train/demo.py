@@ -91,6 +91,13 @@ def shipped_checkpoint() -> Path:
     raise SystemExit(f"no shipped policy under {SHIPPED}")
 
 
+def shown_path(path: Path) -> str:
+    """``path`` as the job prints and records it: relative to the working directory when it lies inside it, so that
+    the output of a run in a checkout names no path of the machine."""
+    path, here = Path(path).resolve(), Path.cwd().resolve()
+    return str(path.relative_to(here)) if path.is_relative_to(here) else str(path)
+
+
 def is_deployable(checkpoint: Path) -> bool:
     """Whether the checkpoint acts on deployable observations (a student or an adapted student)."""
     from unitracker.learn.checkpoint import checkpoint_kind
@@ -147,7 +154,7 @@ def main(args: Args) -> None:
     video_clip = args.video_clip or (locomotion or clips)[0].name
     if args.mujoco and args.video and video_clip not in {clip.name for clip in clips}:
         raise checks.UsageError(f"--video-clip {video_clip} is not among the clips played")
-    print(f"policy {checkpoint} ({'deployable' if deployable else 'privileged teacher: Newton only'}); "
+    print(f"policy {shown_path(checkpoint)} ({'deployable' if deployable else 'privileged teacher: Newton only'}); "
           f"{args.split} clips: {len(clips)} ({', '.join(f'{group} {n}' for group, n in counts.items())}), "
           f"{sum(c.duration for c in clips):.0f} s of motion ({time.perf_counter() - start:.1f} s to load)")
     if shown.real_note:
@@ -205,7 +212,7 @@ def main(args: Args) -> None:
         print("MuJoCo sim-to-sim skipped: the teacher reads privileged observations (simulator state a robot does "
               "not have); ship a student (train/student.py, train/ship.py) to deploy")
 
-    result = {"policy": str(checkpoint), "real_clips": shown.real_note,
+    result = {"policy": shown_path(checkpoint), "real_clips": shown.real_note,
               "groups": {group: _group_result(summaries, group) for group in summaries["Newton"]["groups"]},
               "newton": summary_line(tracked), "pd_replay": summary_line(replayed) if replayed else None,
               "mujoco": summaries["MuJoCo"]["all"] if "MuJoCo" in summaries else None}

@@ -15,8 +15,9 @@ depend on the machine's cache)."""
 GROUPS = [EvaluationGroup.STATIC, EvaluationGroup.LOCOMOTION, EvaluationGroup.WHOLE_BODY]
 
 
-def test_demo_tracks_with_the_shipped_policy_and_writes_its_outputs(tmp_path, train_script, capsys):
+def test_demo_tracks_with_the_shipped_policy_and_writes_its_outputs(tmp_path, train_script, capsys, monkeypatch):
     demo = train_script("demo")
+    monkeypatch.chdir(SHIPPED_TEACHER.parents[1])  # a run in the checkout records the policy without a machine path
     assert demo.shipped_checkpoint().is_file()
     assert not demo.is_deployable(SHIPPED_TEACHER)
     demo.main(demo.Args(checkpoint=SHIPPED_TEACHER, clip_count=1, env_count=3, usd_robots=1, showcase=TINY,
@@ -24,6 +25,7 @@ def test_demo_tracks_with_the_shipped_policy_and_writes_its_outputs(tmp_path, tr
     lines = capsys.readouterr().out.strip().splitlines()
     result = json.loads(lines[-1])
     assert result == json.loads((tmp_path / "summary.json").read_text())
+    assert result["policy"] == "checkpoints/teacher.pt" and lines[0].startswith("policy checkpoints/teacher.pt ")
     assert result["newton"]["clips"] == result["pd_replay"]["clips"] == 3
     assert result["mujoco"] is None and any("privileged" in line for line in lines)
     assert list(result["groups"]) == GROUPS and result["real_clips"] is None
